@@ -1,0 +1,237 @@
+"""Scalar kernels of the right-hand side, in the subset of Python that numba compiles.
+
+The vectorised sub-models (:mod:`geometry`, :mod:`circuit`, :mod:`valve`, :mod:`ring`) are the
+documented physics; these kernels evaluate exactly the same equations for one state, fast enough
+for a plain-Python right-hand side (the reference solver) and unchanged under ``numba.njit``
+(the fast solver).  ``tests/unit/test_kernels.py`` checks them against the vectorised functions.
+
+Parameters travel as a :class:`Constants` named tuple of floats (numba passes it by value) and
+the displacement table as an evenly spaced array over [0, e_max].
+"""
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+
+from .params import Pump
+
+__all__ = ["Constants", "constants", "FLOW_LAW_CODES", "displacement", "split", "control_flow",
+           "operating_point", "static_forces", "rhs"]
+
+FLOW_LAW_CODES = {"poiseuille": 0.0, "orifice": 1.0, "combined": 2.0}
+MAX_POLY = 4  # polynomial coefficients c0..c3 carried by the kernels
+
+
+class Constants(NamedTuple):
+    e_max: float
+    speed_ratio: float
+    de_table: float
+    g0: float
+    g1: float
+    g2: float
+    g3: float
+    o0: float
+    o1: float
+    o2: float
+    o3: float
+    subtract_control: float
+    rho: float
+    mu: float
+    nu: float
+    area_s: float
+    k_s: float
+    x_s0: float
+    overlap: float
+    b_s: float
+    m_s: float
+    r_h: float
+    wall: float
+    law: float
+    cd_valve: float
+    area_o: float
+    d_o: float
+    cd_o: float
+    wuest: float
+    wuest_delta: float
+    a1: float
+    a2: float
+    k_r: float
+    x_r0: float
+    b_r: float
+    m_r: float
+    x_s_max: float
+
+
+def constants(pump: Pump, table_points: int) -> Constants:
+    """Flatten a pump into kernel constants (SI)."""
+    g = list(pump.circuit.gallery_coefficients) + [0.0] * MAX_POLY
+    o = list(pump.circuit.ofca_coefficients) + [0.0] * MAX_POLY
+    if len(pump.circuit.gallery_coefficients) > MAX_POLY or len(pump.circuit.ofca_coefficients) > MAX_POLY:
+        raise ValueError(f"kernels carry polynomials up to degree {MAX_POLY - 1}")
+    return Constants(
+        e_max=pump.geometry.max_eccentricity, speed_ratio=pump.geometry.speed_ratio,
+        de_table=pump.geometry.max_eccentricity / (table_points - 1),
+        g0=g[0], g1=g[1], g2=g[2], g3=g[3], o0=o[0], o1=o[1], o2=o[2], o3=o[3],
+        subtract_control=1.0 if pump.circuit.control_flow_to_engine else 0.0,
+        rho=pump.oil.density, mu=pump.oil.dynamic_viscosity, nu=pump.oil.kinematic_viscosity,
+        area_s=pump.spool.area, k_s=pump.spool.spring_rate, x_s0=pump.spool.precompression,
+        overlap=pump.spool.overlap, b_s=pump.spool_damping, m_s=pump.spool.mass,
+        r_h=0.5 * pump.valve.hole_diameter, wall=pump.valve.wall_thickness,
+        law=FLOW_LAW_CODES[pump.valve.flow_law], cd_valve=pump.valve.discharge_coefficient,
+        area_o=pump.orifice.area, d_o=pump.orifice.diameter, cd_o=pump.orifice.discharge_coefficient,
+        wuest=1.0 if pump.orifice.cd_model == "wuest" else 0.0, wuest_delta=pump.orifice.wuest_delta,
+        a1=pump.ring.pilot_area, a2=pump.ring.spring_area, k_r=pump.ring.spring_rate,
+        x_r0=pump.ring.precompression, b_r=pump.ring_damping, m_r=pump.ring.mass,
+        x_s_max=pump.spool_stroke)
+
+
+def displacement(e, table, k):
+    """D(e) [m3/rev] by linear interpolation in the evenly spaced table (geometry.DisplacementTable)."""
+    n = len(table)
+    u = e / k.de_table
+    if u <= 0.0:
+        return table[0]
+    if u >= n - 1:
+        return table[n - 1]
+    i = int(u)
+    f = u - i
+    return table[i] + f * (table[i + 1] - table[i])
+
+
+def _gallery(qe, k):
+    p = ((k.g3 * qe + k.g2) * qe + k.g1) * qe + k.g0
+    dp = (3.0 * k.g3 * qe + 2.0 * k.g2) * qe + k.g1
+    if p <= 0.0:
+        return 0.0, 0.0
+    return p, dp
+
+
+def _ofca(qe, k):
+    p = ((k.o3 * qe + k.o2) * qe + k.o1) * qe + k.o0
+    dp = (3.0 * k.o3 * qe + 2.0 * k.o2) * qe + k.o1
+    return p, dp
+
+
+def _window(h, k):
+    """(segment area, laminar conductance) of the uncovered hole (eqs 2.7, 2.8, 2.10)."""
+    r = k.r_h
+    if h <= 0.0:
+        return 0.0, 0.0
+    hh = min(h, 2.0 * r)
+    c = (r - hh) / r
+    c = min(1.0, max(-1.0, c))
+    alpha = 2.0 * math.acos(c)
+    area = 0.5 * r * r * (alpha - math.sin(alpha))
+    hb = min(hh, r)
+    chord = 2.0 * math.sqrt(hb * (2.0 * r - hb))
+    if chord <= 0.0:
+        return area, 0.0
+    h_eq = area / chord
+    return area, chord * h_eq ** 3 / (12.0 * k.mu * k.wall)
+
+
+def _split_cd(p1, area_v, kv, cd, k):
+    """(Q, dP_orifice) for a restrictor C_d (see valve.pressure_split)."""
+    a_o = 0.5 * k.rho / (cd * k.area_o) ** 2
+    if area_v <= 0.0 or p1 <= 0.0:
+        return 0.0, 0.0
+    if k.law == 0.0:
+        c = 1.0 / math.sqrt(a_o)
+        s = 2.0 * kv * p1 / (c + math.sqrt(c * c + 4.0 * kv * kv * p1))
+        return c * s, s * s
+    a_v = 0.5 * k.rho / (k.cd_valve * area_v) ** 2
+    if k.law == 1.0:
+        q = math.sqrt(p1 / (a_v + a_o))
+    else:
+        q = 2.0 * kv * p1 / (1.0 + math.sqrt(1.0 + 4.0 * (a_v + a_o) * kv * kv * p1))
+    return q, a_o * q * q
+
+
+def split(p1, h, k):
+    """Control flow and restrictor drop for outlet pressure p1 and opening h (eqs 2.11-2.13)."""
+    area_v, kv = _window(h, k)
+    if k.wuest == 0.0:
+        return _split_cd(p1, area_v, kv, k.cd_o, k)
+    cd = k.cd_o
+    for _ in range(200):
+        q, dp = _split_cd(p1, area_v, kv, cd, k)
+        re = 4.0 * q / (math.pi * k.d_o * k.nu)
+        cd_new = max(min(k.cd_o, k.wuest_delta * math.sqrt(re)), 1e-6)
+        if abs(cd_new - cd) <= 1e-13 * k.cd_o:
+            cd = cd_new
+            break
+        cd = cd_new
+    return _split_cd(p1, area_v, kv, cd, k)
+
+
+def control_flow(qp, h, k):
+    """(Q_c, dP_orifice, Q_engine, P_g, P1) with Q_c = split(P1(Q_p - Q_c), h) (system.control_flow)."""
+    if h <= 0.0:
+        pg, _ = _gallery(qp, k)
+        dpo_, _ = _ofca(qp, k)
+        return 0.0, 0.0, qp, pg, pg + dpo_
+    if k.subtract_control == 0.0:
+        pg, _ = _gallery(qp, k)
+        do, _ = _ofca(qp, k)
+        q, dp = split(pg + do, h, k)
+        return q, dp, qp, pg, pg + do
+    qc, lo, hi = 0.0, 0.0, qp
+    for _ in range(50):
+        qe = qp - qc
+        pg, dpg = _gallery(qe, k)
+        do, ddo = _ofca(qe, k)
+        p1 = pg + do
+        q, _ = split(p1, h, k)
+        dp1 = 1e-7 * max(p1, 1.0)
+        q2, _ = split(p1 + dp1, h, k)
+        f = qc - q
+        if f < 0.0:
+            lo = qc
+        elif f > 0.0:
+            hi = qc
+        slope = 1.0 + (q2 - q) / dp1 * (dpg + ddo)
+        new = qc - f / slope
+        if new <= lo or new >= hi:
+            new = 0.5 * (lo + hi)
+        done = abs(new - qc) <= 1e-15 * max(qp, 1e-12)
+        qc = new
+        if done:
+            break
+    qe = qp - qc
+    pg, _ = _gallery(qe, k)
+    do, _ = _ofca(qe, k)
+    q, dp = split(pg + do, h, k)
+    return q, dp, qe, pg, pg + do
+
+
+def operating_point(n_rpm, x_s, x_r, table, k):
+    """(Q_p, Q_c, Q_e, P_g, P1, dP_o, h, e) at speed and positions (system.operating_point)."""
+    e = k.e_max - x_r
+    qp = displacement(e, table, k) * k.speed_ratio * n_rpm / 60.0
+    h = min(max(x_s - k.overlap, 0.0), 2.0 * k.r_h)
+    qc, dpo, qe, pg, p1 = control_flow(qp, h, k)
+    return qp, qc, qe, pg, p1, dpo, h, e
+
+
+def static_forces(n_rpm, x_s, x_r, table, k):
+    """Net spool and ring forces at zero velocity [N] (eqs 2.6, 2.1)."""
+    qp, qc, qe, pg, p1, dpo, h, e = operating_point(n_rpm, x_s, x_r, table, k)
+    f_s = pg * k.area_s - k.k_s * (k.x_s0 + x_s)
+    f_r = p1 * k.a1 - (p1 - dpo) * k.a2 - k.k_r * (k.x_r0 + x_r)
+    return f_s, f_r
+
+
+def rhs(n_rpm, x_s, v_s, x_r, v_r, held_s, held_r, table, k):
+    """(dx_s, dv_s, dx_r, dv_r); a held body has zero velocity and acceleration."""
+    f_s, f_r = static_forces(n_rpm, x_s, x_r, table, k)
+    if held_s:
+        d0, d1 = 0.0, 0.0
+    else:
+        d0, d1 = v_s, (f_s - k.b_s * v_s) / k.m_s
+    if held_r:
+        d2, d3 = 0.0, 0.0
+    else:
+        d2, d3 = v_r, (f_r - k.b_r * v_r) / k.m_r
+    return d0, d1, d2, d3

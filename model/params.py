@@ -1,0 +1,426 @@
+"""Pump parameters: frozen, typed dataclasses per component, checked on creation.
+
+A pump file (``configs/pumps/*.yaml``) has one section per component with the keys of
+``model-spec.md`` §4, all values in SI.  :func:`load_pump` reads one safely (numbers such as
+``4.566e8`` that YAML 1.1 leaves as strings are converted and validated explicitly) and every
+problem is reported as one :class:`ParameterError` naming the file, the dotted key, the value
+and what is allowed.  Variations are made with :func:`with_overrides`, never by mutation.
+"""
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping
+
+import yaml
+
+__all__ = [
+    "ParameterError", "Geometry", "Oil", "Circuit", "Spool", "Valve", "Orifice", "Ring",
+    "PerUnit", "Pump", "FLOW_LAWS", "CD_MODELS", "pump_from_dict", "load_pump", "with_overrides",
+    "get_value", "numeric_keys", "to_dict",
+]
+
+FLOW_LAWS = ("poiseuille", "orifice", "combined")
+CD_MODELS = ("constant", "wuest")
+
+
+class ParameterError(ValueError):
+    """A parameter is missing, unknown, non-numeric or outside its physical range."""
+
+    def __init__(self, key: str, message: str, source: str | None = None):
+        self.key, self.source, self.detail = key, source, message
+        where = f"{source}: " if source else ""
+        super().__init__(f"{where}{key}: {message}")
+
+    def in_file(self, source: str) -> "ParameterError":
+        return ParameterError(self.key, self.detail, source)
+
+
+def _num(lo=None, hi=None, *, lo_open=False, hi_open=False, integer=False, optional=False,
+         default=dataclasses.MISSING, unit=""):
+    """Field with a numeric range used by :func:`_check`."""
+    meta = dict(lo=lo, hi=hi, lo_open=lo_open, hi_open=hi_open, integer=integer,
+                optional=optional, unit=unit)
+    return field(default=default, metadata=meta)
+
+
+def _describe_range(m: Mapping[str, Any]) -> str:
+    lo, hi = m["lo"], m["hi"]
+    parts = []
+    if lo is not None:
+        parts.append(f"{'>' if m['lo_open'] else '>='} {lo:g}")
+    if hi is not None:
+        parts.append(f"{'<' if m['hi_open'] else '<='} {hi:g}")
+    kind = "an integer" if m["integer"] else "a number"
+    rng = " and ".join(parts)
+    unit = f" [{m['unit']}]" if m["unit"] else ""
+    return f"{kind}{' ' + rng if rng else ''}{unit}" + (" or null" if m["optional"] else "")
+
+
+def _coerce_number(key: str, value: Any, meta: Mapping[str, Any]):
+    if value is None and meta["optional"]:
+        return None
+    if isinstance(value, bool) or value is None:
+        raise ParameterError(key, f"got {value!r}; allowed: {_describe_range(meta)}")
+    if isinstance(value, str):
+        try:
+            value = float(value)
+        except ValueError:
+            raise ParameterError(key, f"got {value!r}, not a number; allowed: {_describe_range(meta)}") from None
+    if not isinstance(value, (int, float)):
+        raise ParameterError(key, f"got {value!r}, not a number; allowed: {_describe_range(meta)}")
+    value = float(value)
+    if not math.isfinite(value):
+        raise ParameterError(key, f"got {value!r}; allowed: {_describe_range(meta)}")
+    if meta["integer"]:
+        if value != int(value):
+            raise ParameterError(key, f"got {value!r}; allowed: {_describe_range(meta)}")
+        value = int(value)
+    lo, hi = meta["lo"], meta["hi"]
+    bad_lo = lo is not None and (value <= lo if meta["lo_open"] else value < lo)
+    bad_hi = hi is not None and (value >= hi if meta["hi_open"] else value > hi)
+    if bad_lo or bad_hi:
+        raise ParameterError(key, f"got {value:g}; allowed: {_describe_range(meta)}")
+    return value
+
+
+class _Checked:
+    """Mixin: coerce and range-check every numeric field on creation."""
+
+    _section = ""
+
+    def __post_init__(self):
+        for f in dataclasses.fields(self):
+            if "lo" in f.metadata:
+                key = f"{self._section}.{f.name}"
+                object.__setattr__(self, f.name, _coerce_number(key, getattr(self, f.name), f.metadata))
+
+
+@dataclass(frozen=True, kw_only=True)
+class Geometry(_Checked):
+    """Rotor, ring and vanes (Fig 2.4)."""
+
+    _section = "geometry"
+    ring_radius: float = _num(0.0, lo_open=True, unit="m")
+    rotor_radius: float = _num(0.0, lo_open=True, unit="m")
+    height: float = _num(0.0, lo_open=True, unit="m")
+    vanes: int = _num(2, integer=True)
+    vane_thickness: float = _num(0.0, unit="m")
+    max_eccentricity: float = _num(0.0, lo_open=True, unit="m")
+    speed_ratio: float = _num(0.0, lo_open=True, default=1.0)
+
+    def __post_init__(self):
+        super().__post_init__()
+        if self.rotor_radius + self.max_eccentricity >= self.ring_radius:
+            raise ParameterError(
+                "geometry.max_eccentricity",
+                f"got {self.max_eccentricity:g}; rotor_radius + max_eccentricity must be < ring_radius "
+                f"({self.rotor_radius:g} + {self.max_eccentricity:g} >= {self.ring_radius:g}); "
+                f"allowed: < {self.ring_radius - self.rotor_radius:g} [m]")
+        pitch = 2.0 * math.pi * self.rotor_radius / self.vanes
+        if self.vane_thickness >= pitch:
+            raise ParameterError("geometry.vane_thickness",
+                                 f"got {self.vane_thickness:g}; allowed: < rotor pitch {pitch:g} [m]")
+
+
+@dataclass(frozen=True, kw_only=True)
+class Oil(_Checked):
+    _section = "oil"
+    density: float = _num(0.0, lo_open=True, unit="kg/m3")
+    kinematic_viscosity: float = _num(0.0, lo_open=True, unit="m2/s")
+    bulk_modulus: float = _num(0.0, lo_open=True, default=1.0e9, unit="Pa")
+
+    @property
+    def dynamic_viscosity(self) -> float:
+        """mu = nu * rho [Pa s]."""
+        return self.kinematic_viscosity * self.density
+
+
+def _coefficients(key: str, value: Any, n_min: int) -> tuple[float, ...]:
+    if not isinstance(value, (list, tuple)) or len(value) < n_min:
+        raise ParameterError(key, f"got {value!r}; allowed: a list of >= {n_min} numbers (c0, c1, ...)")
+    meta = dict(lo=None, hi=None, lo_open=False, hi_open=False, integer=False, optional=False, unit="")
+    return tuple(_coerce_number(f"{key}[{i}]", v, meta) for i, v in enumerate(value))
+
+
+@dataclass(frozen=True, kw_only=True)
+class Circuit:
+    """Engine gallery (Fig 2.5) and OFCA (Fig 2.7) characteristics, polynomials in Q [m3/s]."""
+
+    gallery_coefficients: tuple[float, ...]
+    ofca_coefficients: tuple[float, ...]
+    control_flow_to_engine: bool = True
+
+    def __post_init__(self):
+        g = _coefficients("circuit.gallery_coefficients", self.gallery_coefficients, 2)
+        o = _coefficients("circuit.ofca_coefficients", self.ofca_coefficients, 1)
+        if g[1] <= 0:
+            raise ParameterError("circuit.gallery_coefficients[1]",
+                                 f"got {g[1]:g}; allowed: > 0 (gallery pressure must rise with flow)")
+        if any(c < 0 for c in o[1:]):
+            raise ParameterError("circuit.ofca_coefficients",
+                                 f"got {list(o)}; allowed: c1.. >= 0 (OFCA drop must not fall with flow)")
+        if not isinstance(self.control_flow_to_engine, bool):
+            raise ParameterError("circuit.control_flow_to_engine",
+                                 f"got {self.control_flow_to_engine!r}; allowed: true or false")
+        object.__setattr__(self, "gallery_coefficients", g)
+        object.__setattr__(self, "ofca_coefficients", o)
+
+
+@dataclass(frozen=True, kw_only=True)
+class Spool(_Checked):
+    """Pilot spool valve (eq 2.6)."""
+
+    _section = "spool"
+    diameter: float = _num(0.0, lo_open=True, unit="m")
+    mass: float = _num(0.0, lo_open=True, unit="kg")
+    spring_rate: float = _num(0.0, lo_open=True, unit="N/m")
+    precompression: float = _num(0.0, default=0.0, unit="m")
+    overlap: float = _num(0.0, default=0.0, unit="m")
+    contact_length: float = _num(0.0, lo_open=True, unit="m")
+    clearance: float = _num(0.0, lo_open=True, unit="m")
+    damping: float | None = _num(0.0, optional=True, default=None, unit="N s/m")
+
+    @property
+    def area(self) -> float:
+        """Pressure face pi d^2 / 4 [m2]."""
+        return math.pi * self.diameter ** 2 / 4.0
+
+
+@dataclass(frozen=True, kw_only=True)
+class Valve(_Checked):
+    """Round opening hole uncovered by the spool (eqs 2.7-2.10)."""
+
+    hole_diameter: float = _num(0.0, lo_open=True, unit="m")
+    wall_thickness: float = _num(0.0, lo_open=True, unit="m")
+    flow_law: str = "poiseuille"
+    discharge_coefficient: float = _num(0.0, 1.0, lo_open=True, default=0.611)
+
+    def __post_init__(self):
+        super().__post_init__()
+        if self.flow_law not in FLOW_LAWS:
+            raise ParameterError("valve.flow_law", f"got {self.flow_law!r}; allowed: {', '.join(FLOW_LAWS)}"
+                                 + _did_you_mean(str(self.flow_law), FLOW_LAWS))
+
+    _section = "valve"
+
+
+@dataclass(frozen=True, kw_only=True)
+class Orifice(_Checked):
+    """Restrictor (jet) between pump outlet and spring chamber (eq 2.11)."""
+
+    diameter: float = _num(0.0, lo_open=True, unit="m")
+    discharge_coefficient: float = _num(0.0, 1.0, lo_open=True, default=0.611)
+    cd_model: str = "constant"
+    wuest_delta: float = _num(0.0, lo_open=True, default=0.2)
+
+    _section = "orifice"
+
+    def __post_init__(self):
+        super().__post_init__()
+        if self.cd_model not in CD_MODELS:
+            raise ParameterError("orifice.cd_model", f"got {self.cd_model!r}; allowed: {', '.join(CD_MODELS)}"
+                                 + _did_you_mean(str(self.cd_model), CD_MODELS))
+
+    @property
+    def area(self) -> float:
+        return math.pi * self.diameter ** 2 / 4.0
+
+
+@dataclass(frozen=True, kw_only=True)
+class Ring(_Checked):
+    """Translational control ring (eq 2.1)."""
+
+    _section = "ring"
+    mass: float = _num(0.0, lo_open=True, unit="kg")
+    pilot_area: float = _num(0.0, lo_open=True, unit="m2")
+    spring_area: float = _num(0.0, lo_open=True, unit="m2")
+    spring_rate: float = _num(0.0, lo_open=True, unit="N/m")
+    precompression: float = _num(0.0, default=0.0, unit="m")
+    contact_area: float = _num(0.0, lo_open=True, unit="m2")
+    clearance: float = _num(0.0, lo_open=True, unit="m")
+    damping: float | None = _num(0.0, optional=True, default=None, unit="N s/m")
+
+
+@dataclass(frozen=True, kw_only=True)
+class PerUnit(_Checked):
+    _section = "per_unit"
+    pressure: float = _num(0.0, lo_open=True, default=3.0e5, unit="Pa")
+    flow: float = _num(0.0, lo_open=True, default=7.23e-4, unit="m3/s")
+
+
+@dataclass(frozen=True, kw_only=True)
+class Pump:
+    """A complete pump + circuit parameter set."""
+
+    name: str
+    geometry: Geometry
+    oil: Oil
+    circuit: Circuit
+    spool: Spool
+    valve: Valve
+    orifice: Orifice
+    ring: Ring
+    per_unit: PerUnit = PerUnit()
+    description: str = ""
+
+    # eq 2.14 and its ring analogue, unless an effective value is given
+    @property
+    def spool_damping(self) -> float:
+        """b_s [N s/m]: given value, else eq 2.14 contact area * nu * rho / clearance."""
+        if self.spool.damping is not None:
+            return self.spool.damping
+        contact_area = math.pi * self.spool.diameter * self.spool.contact_length
+        return contact_area * self.oil.dynamic_viscosity / self.spool.clearance
+
+    @property
+    def ring_damping(self) -> float:
+        """b_r [N s/m]: given value, else contact_area * mu / clearance (eq 2.14 form)."""
+        if self.ring.damping is not None:
+            return self.ring.damping
+        return self.ring.contact_area * self.oil.dynamic_viscosity / self.ring.clearance
+
+    @property
+    def spool_stroke(self) -> float:
+        """Upper spool stop overlap + d_h [m] (the thesis' saturation)."""
+        return self.spool.overlap + self.valve.hole_diameter
+
+
+SECTIONS: dict[str, type] = {
+    "geometry": Geometry, "oil": Oil, "circuit": Circuit, "spool": Spool, "valve": Valve,
+    "orifice": Orifice, "ring": Ring, "per_unit": PerUnit,
+}
+_TOP_LEVEL = ("name", "description", *SECTIONS)
+_OPTIONAL_SECTIONS = ("per_unit",)
+
+
+def _did_you_mean(word: str, options) -> str:
+    close = difflib.get_close_matches(word, list(options), n=1, cutoff=0.6)
+    return f" (did you mean {close[0]!r}?)" if close else ""
+
+
+def _section_fields(cls: type) -> list[str]:
+    return [f.name for f in dataclasses.fields(cls)]
+
+
+def pump_from_dict(data: Mapping[str, Any], source: str | None = None) -> Pump:
+    """Build a :class:`Pump` from a mapping with the spec §4 keys; errors name ``source``."""
+    try:
+        return _pump_from_dict(data)
+    except ParameterError as err:
+        raise err.in_file(source) if source else err
+
+
+def _pump_from_dict(data: Mapping[str, Any]) -> Pump:
+    if not isinstance(data, Mapping):
+        raise ParameterError("<top level>", f"expected a mapping of sections, got {type(data).__name__}")
+    for key in data:
+        if key not in _TOP_LEVEL:
+            raise ParameterError(str(key), "unknown section; allowed: " + ", ".join(_TOP_LEVEL)
+                                 + _did_you_mean(str(key), _TOP_LEVEL))
+    built = {}
+    for name, cls in SECTIONS.items():
+        if name not in data:
+            if name in _OPTIONAL_SECTIONS:
+                continue
+            raise ParameterError(name, "missing section")
+        section = data[name]
+        if not isinstance(section, Mapping):
+            raise ParameterError(name, f"expected a mapping of keys, got {section!r}")
+        allowed = _section_fields(cls)
+        for key in section:
+            if key not in allowed:
+                raise ParameterError(f"{name}.{key}", "unknown key; allowed: " + ", ".join(allowed)
+                                     + _did_you_mean(str(key), allowed))
+        for f in dataclasses.fields(cls):
+            required = f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
+            if required and f.name not in section:
+                meta = f.metadata
+                allowed_txt = f"; allowed: {_describe_range(meta)}" if "lo" in meta else ""
+                raise ParameterError(f"{name}.{f.name}", "missing" + allowed_txt)
+        built[name] = cls(**dict(section))
+    return Pump(name=str(data.get("name", "pump")), description=str(data.get("description", "")), **built)
+
+
+class _SafeFloatLoader(yaml.SafeLoader):
+    """SafeLoader that also reads YAML 1.2 floats such as ``1e9`` and ``4.566e8`` as numbers."""
+
+
+_SafeFloatLoader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    __import__("re").compile(r"""^(?:[-+]?(?:[0-9][0-9_]*)\.[0-9_]*(?:[eE][-+]?[0-9]+)?
+        |[-+]?(?:[0-9][0-9_]*)(?:[eE][-+]?[0-9]+)
+        |\.[0-9_]+(?:[eE][-+][0-9]+)?
+        |[-+]?\.(?:inf|Inf|INF)
+        |\.(?:nan|NaN|NAN))$""", __import__("re").X),
+    list("-+0123456789."))
+
+
+def load_yaml(path: str | Path) -> Any:
+    """Read a YAML file safely (no object construction), with YAML 1.2 style floats."""
+    with open(path, encoding="utf-8") as fh:
+        return yaml.load(fh, Loader=_SafeFloatLoader)  # noqa: S506 - SafeLoader subclass
+
+
+def load_pump(path: str | Path) -> Pump:
+    """Load and validate a pump parameter file; raises :class:`ParameterError` naming the file."""
+    path = Path(path)
+    try:
+        data = load_yaml(path)
+    except yaml.YAMLError as err:
+        raise ParameterError("<yaml>", f"malformed YAML: {err}", str(path)) from None
+    except OSError as err:
+        raise ParameterError("<file>", f"cannot read: {err.strerror}", str(path)) from None
+    return pump_from_dict(data, source=str(path))
+
+
+def to_dict(pump: Pump) -> dict[str, Any]:
+    """Plain mapping with the spec §4 keys (round-trips through :func:`pump_from_dict`)."""
+    out: dict[str, Any] = {"name": pump.name, "description": pump.description}
+    for name in SECTIONS:
+        section = dataclasses.asdict(getattr(pump, name))
+        out[name] = {k: (list(v) if isinstance(v, tuple) else v) for k, v in section.items()}
+    return out
+
+
+def numeric_keys(pump: Pump) -> list[str]:
+    """All dotted keys holding a scalar number (the ones a study may vary)."""
+    keys = []
+    for name in SECTIONS:
+        for f in dataclasses.fields(getattr(pump, name)):
+            value = getattr(getattr(pump, name), f.name)
+            if isinstance(value, (int, float)) and not isinstance(value, bool):
+                keys.append(f"{name}.{f.name}")
+            elif f.metadata.get("optional"):
+                keys.append(f"{name}.{f.name}")
+    return keys
+
+
+def _split_key(pump: Pump, key: str) -> tuple[str, str]:
+    parts = key.split(".")
+    if len(parts) != 2 or parts[0] not in SECTIONS:
+        raise ParameterError(key, "unknown parameter key; allowed: <section>.<key> with section one of "
+                             + ", ".join(SECTIONS) + _did_you_mean(key, numeric_keys(pump)))
+    section, name = parts
+    if name not in _section_fields(SECTIONS[section]):
+        raise ParameterError(key, "unknown parameter key" + _did_you_mean(key, numeric_keys(pump)))
+    return section, name
+
+
+def get_value(pump: Pump, key: str) -> Any:
+    """Value at a dotted key such as ``spool.spring_rate``."""
+    section, name = _split_key(pump, key)
+    return getattr(getattr(pump, section), name)
+
+
+def with_overrides(pump: Pump, overrides: Mapping[str, Any]) -> Pump:
+    """A new pump with dotted-key values replaced (validated as on load)."""
+    by_section: dict[str, dict[str, Any]] = {}
+    for key, value in overrides.items():
+        section, name = _split_key(pump, key)
+        by_section.setdefault(section, {})[name] = value
+    changes = {s: dataclasses.replace(getattr(pump, s), **kv) for s, kv in by_section.items()}
+    return dataclasses.replace(pump, **changes)

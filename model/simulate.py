@@ -1,0 +1,118 @@
+"""The one entry point the pipeline uses: ``simulate(pump, scenario) -> SimulationResult``."""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+import pandas as pd
+
+from . import metrics as _metrics
+from .params import Pump
+from .profiles import SpeedProfile, SteadySpeeds
+from .solver import (STATUS_CHATTER, STATUS_FAILED, STATUS_OK, STATUS_TIMEOUT, SolverOptions, Trajectory,
+                     integrate)
+from .steady import characteristic
+from .system import OUTPUT_UNITS, PumpSystem, output_frame
+
+__all__ = ["Scenario", "SimulationResult", "simulate", "SOLVERS", "OUTPUT_UNITS", "STATUS_NAMES"]
+
+STATUS_NAMES = {STATUS_OK: "ok", STATUS_FAILED: "failed", STATUS_TIMEOUT: "timeout", STATUS_CHATTER: "chattering"}
+
+
+def _fast(system, profile, output_rate_hz, options):
+    from .fast import integrate_fast  # numba; imported only when asked for
+    return integrate_fast(system, profile, output_rate_hz, options)
+
+
+# name -> integrate(system, profile, output_rate_hz, options) -> Trajectory
+SOLVERS: dict[str, Callable[..., Trajectory]] = {"reference": integrate, "fast": _fast}
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A speed profile (or steady speeds) and the output grid rate [Hz]."""
+
+    profile: SpeedProfile | SteadySpeeds
+    output_rate_hz: float = 10.0
+
+    def __post_init__(self):
+        if not (self.output_rate_hz > 0):
+            raise ValueError(f"output_rate_hz: got {self.output_rate_hz!r}; allowed: > 0 Hz")
+
+
+@dataclass
+class SimulationResult:
+    success: bool
+    status: str
+    message: str
+    timeseries: pd.DataFrame
+    metrics: dict
+    steps: int = 0
+    nfev: int = 0
+    wall_time_s: float = 0.0
+    events: list = field(default_factory=list)
+
+
+def _event_speed(trajectory: Trajectory, profile: SpeedProfile, names) -> float:
+    for t, name in trajectory.events:
+        if name in names:
+            return float(profile.speed(t))
+    return np.nan
+
+
+def simulate(pump: Pump, scenario: Scenario, *, solver: str = "reference", options: SolverOptions | None = None,
+             wall_time_limit_s: float | None = None, measured: pd.DataFrame | None = None,
+             system: PumpSystem | None = None) -> SimulationResult:
+    """Simulate one pump on one scenario; numerical failure is a result, not an exception."""
+    wall0 = time.perf_counter()
+    system = system or PumpSystem(pump)
+    if isinstance(scenario.profile, SteadySpeeds):
+        frame = characteristic(system, scenario.profile.speeds_rpm)
+        out = _steady_metrics(frame, system)
+        out["wall_time_s"] = time.perf_counter() - wall0
+        return SimulationResult(True, "ok", "ok", frame, out, wall_time_s=out["wall_time_s"])
+    if solver not in SOLVERS:
+        raise ValueError(f"solver: got {solver!r}; allowed: {', '.join(SOLVERS)}")
+    options = options or SolverOptions()
+    if wall_time_limit_s is not None:
+        options = SolverOptions(**{**options.__dict__, "wall_time_limit_s": wall_time_limit_s})
+    profile = scenario.profile
+    traj = SOLVERS[solver](system, profile, scenario.output_rate_hz, options)
+    frame = output_frame(system, traj.time_s, profile.speed(traj.time_s), traj.states)
+    status = STATUS_NAMES[traj.status]
+    if not traj.success:
+        out = _metrics.nan_metrics()
+    else:
+        steps = output_frame(system, traj.step_time_s, profile.speed(traj.step_time_s), traj.step_states)
+        out = _metrics.run_metrics(
+            frame, steps, pressure_base_pa=pump.per_unit.pressure,
+            max_displacement_m3=float(system.displacement(pump.geometry.max_eccentricity)),
+            speed_ratio=pump.geometry.speed_ratio, step_times_s=profile.step_times_s, measured=measured)
+        crack = ("spool cracks open",) if pump.spool.overlap > 0 else ("spool leaves lower stop",)
+        out["cracking_speed_rpm"] = _event_speed(traj, profile, crack)
+        out["onset_speed_rpm"] = _event_speed(traj, profile, ("ring leaves lower stop",))
+    wall = time.perf_counter() - wall0
+    out.update(solver_steps=traj.nsteps, solver_nfev=traj.nfev, wall_time_s=wall)
+    return SimulationResult(traj.success, status, traj.message, frame, out, steps=traj.nsteps, nfev=traj.nfev,
+                            wall_time_s=wall, events=list(traj.events))
+
+
+def _steady_metrics(frame: pd.DataFrame, system: PumpSystem) -> dict:
+    """KPIs of a characteristic curve (speeds in the order given; no dynamics, so no ripple)."""
+    out = _metrics.nan_metrics()
+    n = frame["engine_speed_rpm"].to_numpy()
+    reg = frame["ring_position_m"].to_numpy() > 0
+    opened = frame["valve_opening_m"].to_numpy() > 0
+    out.update(
+        cracking_speed_rpm=float(n[opened].min()) if opened.any() else np.nan,
+        onset_speed_rpm=float(n[reg].min()) if reg.any() else np.nan,
+        regulated_pressure_pa=float(frame["gallery_pressure_pa"][reg].mean()) if reg.any() else np.nan,
+        max_gallery_pressure_pa=float(frame["gallery_pressure_pa"].max()),
+        min_gallery_pressure_pa=float(frame["gallery_pressure_pa"].min()),
+        min_eccentricity_pu=float(frame["eccentricity_pu"].min()),
+        max_valve_opening_pu=float(frame["valve_opening_pu"].max()),
+        solver_steps=0, solver_nfev=0,
+    )
+    return out

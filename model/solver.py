@@ -1,0 +1,246 @@
+"""Reference integration of the coupled spool/ring system with end stops and profile knots.
+
+The stops are the thesis' saturated integrators (model-spec §2), implemented by mode switching:
+a body is either *free* (both its states integrate) or *held* at a stop (position fixed, velocity
+zero).  A free body that reaches a stop is stopped there (its velocity is set to zero) and is held
+while its static force pushes into the stop; a held body is released the instant that force
+reverses.  Every switch is located as a terminal event of ``scipy.integrate.solve_ivp`` and the
+integration restarts from it; the speed-profile knots are segment ends.  No clipping after the
+fact, no penalty spring.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+from .profiles import SpeedProfile
+from .system import PumpSystem, SPOOL, RING
+
+__all__ = ["SolverOptions", "Trajectory", "integrate", "output_grid", "FREE", "LOWER", "UPPER", "SolverTimeout"]
+
+FREE, LOWER, UPPER = 0, 1, 2
+BODY_NAMES = ("spool", "ring")
+STATUS_OK, STATUS_FAILED, STATUS_TIMEOUT, STATUS_CHATTER = 0, -1, -2, -3
+
+
+class SolverTimeout(RuntimeError):
+    """Raised inside the right-hand side when the wall-clock budget is spent."""
+
+
+@dataclass(frozen=True)
+class SolverOptions:
+    """Tolerances of the reference solver.
+
+    ``rtol`` relative; ``atol_pu`` absolute per unit of each body's stroke (velocities per unit
+    of stroke per millisecond).  ``wall_time_limit_s`` turns a run that takes too long into a
+    result with status ``timeout`` instead of blocking the study.
+    """
+
+    method: str = "Radau"
+    rtol: float = 1e-6
+    atol_pu: float = 1e-9
+    max_step_s: float = np.inf
+    wall_time_limit_s: float | None = None
+    max_events: int = 2_000_000
+    max_zero_length_restarts: int = 1000
+
+
+@dataclass
+class Trajectory:
+    """What :func:`integrate` returns: outputs on the grid plus the solver's own steps."""
+
+    time_s: np.ndarray
+    states: np.ndarray                    # (n_out, 4) on the output grid
+    step_time_s: np.ndarray               # accepted internal steps (for ripple/oscillation)
+    step_states: np.ndarray               # (n_steps, 4)
+    events: list[tuple[float, str]] = field(default_factory=list)
+    success: bool = True
+    status: int = STATUS_OK
+    message: str = "ok"
+    nsteps: int = 0
+    nfev: int = 0
+    wall_time_s: float = 0.0
+
+
+def _atol(system: PumpSystem, atol_pu: float) -> np.ndarray:
+    ls, lr = system.upper
+    return atol_pu * np.array([ls, ls * 1e3, lr, lr * 1e3])
+
+
+class _Modes:
+    """Mode bookkeeping and the transitions at an event."""
+
+    def __init__(self, system: PumpSystem):
+        self.system = system
+        self.mode = [FREE, FREE]
+
+    def held(self):
+        return tuple(m != FREE for m in self.mode)
+
+    def settle(self, speed_rpm: float, y: np.ndarray, t: float, events: list, skip=()) -> None:
+        """At a stop position with zero velocity: hold the body if its force pushes into the stop."""
+        sys_ = self.system
+        f = sys_.static_forces(speed_rpm, y[0], y[2])
+        for body in (SPOOL, RING):
+            if body in skip:
+                continue
+            x, v = y[2 * body], y[2 * body + 1]
+            at_lower = x <= sys_.lower[body] and v <= 0.0
+            at_upper = x >= sys_.upper[body] and v >= 0.0
+            old = self.mode[body]
+            if at_lower and f[body] <= 0.0:
+                new = LOWER
+            elif at_upper and f[body] >= 0.0:
+                new = UPPER
+            else:
+                new = FREE
+            if new != old:
+                self.mode[body] = new
+                what = {LOWER: "hits lower stop", UPPER: "hits upper stop"}.get(
+                    new, "leaves lower stop" if old == LOWER else "leaves upper stop")
+                events.append((t, f"{BODY_NAMES[body]} {what}"))
+
+
+def _event_functions(system: PumpSystem, modes: _Modes, speed):
+    """Terminal events for the current modes; each returns its body index via ``.body``."""
+    fns = []
+    eps = 1e-12 * system.upper
+    for body in (SPOOL, RING):
+        lo, hi, m = system.lower[body], system.upper[body], modes.mode[body]
+        i = 2 * body
+        if m == FREE:
+            def g_lo(t, y, i=i, lo=lo, e=eps[body]):
+                return y[i] - lo + e
+            def g_hi(t, y, i=i, hi=hi, e=eps[body]):
+                return y[i] - hi - e
+            g_lo.direction, g_hi.direction = -1.0, 1.0
+            g_lo.body = g_hi.body = body
+            g_lo.kind, g_hi.kind = "lower", "upper"
+            fns += [g_lo, g_hi]
+        else:
+            def g_force(t, y, body=body):
+                return float(system.static_forces(speed(t), y[0], y[2])[body])
+            g_force.direction = 1.0 if m == LOWER else -1.0
+            g_force.body, g_force.kind = body, "release"
+            fns.append(g_force)
+    overlap = system.pump.spool.overlap
+    if overlap > 0.0 and modes.mode[SPOOL] == FREE:
+        def g_crack(t, y):
+            return y[0] - overlap
+        g_crack.direction = 0.0
+        g_crack.body, g_crack.kind = SPOOL, "crack"
+        fns.append(g_crack)
+    for g in fns:
+        g.terminal = True
+    return fns
+
+
+def output_grid(duration_s: float, output_rate_hz: float) -> np.ndarray:
+    """Output times 0, 1/rate, ... up to and including the end when it falls on the grid [s]."""
+    n = int(np.floor(duration_s * output_rate_hz + 1e-9)) + 1
+    return np.minimum(np.arange(n) / output_rate_hz, duration_s)
+
+
+def integrate(system: PumpSystem, profile: SpeedProfile, output_rate_hz: float = 10.0,
+              options: SolverOptions = SolverOptions()) -> Trajectory:
+    """Integrate the coupled system over the profile from rest at maximum eccentricity.
+
+    Initial state: spool closed on its lower stop, ring at x_r = 0 (e = e_max), both at rest.
+    """
+    wall0 = time.perf_counter()
+    deadline = None if options.wall_time_limit_s is None else wall0 + options.wall_time_limit_s
+    grid = output_grid(profile.duration_s, output_rate_hz)
+    out = np.full((len(grid), 4), np.nan)
+    step_t, step_y, events = [np.array([0.0])], [np.zeros((1, 4))], []
+    atol = _atol(system, options.atol_pu)
+    modes = _Modes(system)
+    y = np.zeros(4)
+    n_restarts = nfev = nsteps = zero_runs = 0
+    last_h = None
+    status, message = STATUS_OK, "ok"
+    segments = list(profile.segments())
+    modes.settle(segments[0][2], y, 0.0, events)
+    try:
+        for t_a, t_b, n_a, n_b in segments:
+            slope = (n_b - n_a) / (t_b - t_a)
+
+            def speed(t, t_a=t_a, n_a=n_a, slope=slope):
+                return n_a + slope * (t - t_a)
+
+            t = t_a
+            modes.settle(n_a, y, t_a, events)  # a jump in speed can reverse a held body's force
+            while t < t_b:
+                held = modes.held()
+
+                def fun(tt, yy, held=held, speed=speed):
+                    if deadline is not None and time.perf_counter() > deadline:
+                        raise SolverTimeout
+                    return system.rhs(speed(tt), yy, held)
+
+                event_fns = _event_functions(system, modes, speed)
+                sol = solve_ivp(fun, (t, t_b), y, method=options.method, rtol=options.rtol, atol=atol,
+                                events=event_fns, dense_output=True, max_step=options.max_step_s,
+                                first_step=None if last_h is None else min(last_h, t_b - t))
+                nfev += sol.nfev
+                nsteps += max(len(sol.t) - 1, 0)
+                if sol.status == -1:
+                    status, message = STATUS_FAILED, f"integration failed at t={t:.6g} s: {sol.message}"
+                    raise StopIteration
+                t_end = float(sol.t[-1])
+                mask = (grid >= t) & ((grid < t_end) | ((t_end >= t_b) & (grid <= t_end)))
+                if mask.any():
+                    out[mask] = sol.sol(grid[mask]).T
+                step_t.append(sol.t[1:])
+                step_y.append(sol.y[:, 1:].T)
+                y = sol.y[:, -1].copy()
+                if len(sol.t) > 2:  # carry the step size over a restart (last step may be cut short)
+                    last_h = float(sol.t[-2] - sol.t[-3]) if sol.status == 0 and len(sol.t) > 3 else float(sol.t[-1] - sol.t[-2])
+                if sol.status == 1:  # an event: apply the stop/release transition
+                    zero_runs = zero_runs + 1 if t_end - t <= 1e-12 * max(1.0, t_b) else 0
+                    n_restarts += 1
+                    if zero_runs > options.max_zero_length_restarts or n_restarts > options.max_events:
+                        status, message = STATUS_CHATTER, f"too many stop events near t={t_end:.6g} s"
+                        raise StopIteration
+                    fired = [g for g, te in zip(event_fns, sol.t_events) if len(te)]
+                    y = _at_event(system, modes, speed(t_end), y, t_end, events, fired)
+                t = t_end
+    except SolverTimeout:
+        status = STATUS_TIMEOUT
+        message = f"wall-time limit {options.wall_time_limit_s:g} s reached at t={t:.6g} s"
+    except StopIteration:
+        pass
+    return Trajectory(time_s=grid, states=out, step_time_s=np.concatenate(step_t),
+                      step_states=np.concatenate(step_y), events=events, success=status == STATUS_OK,
+                      status=status, message=message, nsteps=nsteps, nfev=nfev,
+                      wall_time_s=time.perf_counter() - wall0)
+
+
+def _at_event(system: PumpSystem, modes: _Modes, speed_rpm: float, y: np.ndarray, t: float, events,
+              fired) -> np.ndarray:
+    """Apply the transitions of the events that fired at t.
+
+    A body that reached a stop is snapped onto it with zero velocity (then held or not by the
+    sign of its force); a held body whose force reversed is released.
+    """
+    y = y.copy()
+    released = []
+    for g in fired:
+        i = 2 * g.body
+        if g.kind == "lower":
+            y[i], y[i + 1] = system.lower[g.body], 0.0
+        elif g.kind == "upper":
+            y[i], y[i + 1] = system.upper[g.body], 0.0
+        elif g.kind == "release":
+            released.append(g.body)
+    for g in fired:
+        if g.kind == "crack":
+            events.append((t, "spool cracks open" if y[1] > 0 else "spool closes"))
+    for body in released:
+        where = "lower" if modes.mode[body] == LOWER else "upper"
+        modes.mode[body] = FREE
+        events.append((t, f"{BODY_NAMES[body]} leaves {where} stop"))
+    modes.settle(speed_rpm, y, t, events, skip=released)
+    return y

@@ -1,0 +1,152 @@
+"""The coupled system: state vector, algebraic operating point and the right-hand side.
+
+State ``y = [x_s, v_s, x_r, v_r]``: spool position/velocity and ring position/velocity [m, m/s].
+Given the engine speed and the two positions, every other variable follows algebraically
+(:meth:`PumpSystem.operating_point`); the control flow that leaves through the spool hole is
+taken out of the engine flow (model-spec §2) and that small loop is solved by Newton's method.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import circuit, kernels, ring, valve
+from .geometry import DisplacementTable, pump_flow
+from .params import Pump
+
+__all__ = ["PumpSystem", "OperatingPoint", "SPOOL", "RING", "STATE_NAMES"]
+
+SPOOL, RING = 0, 1
+STATE_NAMES = ("spool_position_m", "spool_velocity_ms", "ring_position_m", "ring_velocity_ms")
+
+
+@dataclass(frozen=True)
+class OperatingPoint:
+    """Algebraic variables at given speed and positions (all SI, arrays or floats)."""
+
+    engine_speed_rpm: np.ndarray
+    pump_flow_m3s: np.ndarray
+    engine_flow_m3s: np.ndarray
+    control_flow_m3s: np.ndarray
+    gallery_pressure_pa: np.ndarray
+    outlet_pressure_pa: np.ndarray
+    spring_chamber_pressure_pa: np.ndarray
+    orifice_dp_pa: np.ndarray
+    valve_opening_m: np.ndarray
+    eccentricity_m: np.ndarray
+
+    @property
+    def drive_power_w(self):
+        """Hydraulic drive power P1 Q_pump [W] (model-spec §5)."""
+        return self.outlet_pressure_pa * self.pump_flow_m3s
+
+
+class PumpSystem:
+    """Right-hand side and outputs of the thesis model for one pump (tables built once)."""
+
+    def __init__(self, pump: Pump):
+        self.pump = pump
+        self.displacement = DisplacementTable(pump.geometry)
+        self.lower = np.array([0.0, 0.0])
+        self.upper = np.array([pump.spool_stroke, pump.geometry.max_eccentricity])
+        self.mass = np.array([pump.spool.mass, pump.ring.mass])
+        self.damping = np.array([pump.spool_damping, pump.ring_damping])
+        self.constants = kernels.constants(pump, len(self.displacement.eccentricity_m))
+        self.table = [float(d) for d in self.displacement.displacement_m3]  # fast scalar indexing
+
+    # -- algebraic part -------------------------------------------------------------------
+    def control_flow(self, pump_flow_m3s, opening_m, *, tol=1e-15, max_iter=50):
+        """Solve Q_c = q_split(P1(Q_pump - Q_c), h) for the control flow [m3/s].
+
+        F(Q_c) = Q_c - q_split(...) is strictly increasing, with its root in [0, Q_pump]; Newton
+        with a finite-difference slope of the split and bracketing converges in a few steps
+        because the control flow is ~1.5 % of the pump flow.
+        """
+        p, c = self.pump, self.pump.circuit
+        qp = np.asarray(pump_flow_m3s, dtype=float)
+        h = np.asarray(opening_m, dtype=float)
+        if not c.control_flow_to_engine:
+            q, dp = valve.pressure_split(circuit.outlet_pressure(qp, c), h, p)
+            return q, dp
+        qc = np.zeros(np.broadcast(qp, h).shape)
+        lo, hi = np.zeros_like(qc), np.broadcast_to(qp, qc.shape).copy()
+        for _ in range(max_iter):
+            qe = qp - qc
+            p1 = circuit.outlet_pressure(qe, c)
+            q, _ = valve.pressure_split(p1, h, p)
+            dp1 = 1e-7 * np.maximum(p1, 1.0)
+            q2, _ = valve.pressure_split(p1 + dp1, h, p)
+            f = qc - q
+            lo = np.where(f < 0, qc, lo)
+            hi = np.where(f > 0, qc, hi)
+            slope = 1.0 + (q2 - q) / dp1 * circuit.outlet_pressure_slope(qe, c)
+            step = f / slope
+            new = qc - step
+            new = np.where((new <= lo) | (new >= hi), 0.5 * (lo + hi), new)
+            converged = np.all(np.abs(new - qc) <= tol * np.maximum(qp, 1e-12))
+            qc = new
+            if converged:
+                break
+        p1 = circuit.outlet_pressure(qp - qc, c)
+        return valve.pressure_split(p1, h, p)
+
+    def operating_point(self, engine_speed_rpm, spool_position_m, ring_position_m) -> OperatingPoint:
+        p = self.pump
+        e = ring.eccentricity(ring_position_m, p)
+        qp = pump_flow(self.displacement(e), engine_speed_rpm, p.geometry.speed_ratio)
+        h = valve.valve_opening(spool_position_m, p.spool.overlap, p.valve.hole_diameter)
+        qc, dp_o = self.control_flow(qp, h)
+        qe = qp - qc if p.circuit.control_flow_to_engine else qp + 0.0 * qc
+        p_g = circuit.gallery_pressure(qe, p.circuit)
+        p1 = p_g + circuit.ofca_pressure_drop(qe, p.circuit)
+        return OperatingPoint(
+            engine_speed_rpm=np.asarray(engine_speed_rpm, dtype=float) + 0.0 * qp,
+            pump_flow_m3s=qp, engine_flow_m3s=qe, control_flow_m3s=qc, gallery_pressure_pa=p_g,
+            outlet_pressure_pa=p1, spring_chamber_pressure_pa=p1 - dp_o, orifice_dp_pa=dp_o,
+            valve_opening_m=h, eccentricity_m=e)
+
+    # -- forces and right-hand side (scalar kernels; see model/kernels.py) -----------------
+    def static_forces(self, engine_speed_rpm, spool_position_m, ring_position_m):
+        """Net spool and ring forces at zero velocity [N]: (F_s, F_r) (eqs 2.6, 2.1)."""
+        return kernels.static_forces(float(engine_speed_rpm), float(spool_position_m), float(ring_position_m),
+                                     self.table, self.constants)
+
+    def rhs(self, engine_speed_rpm, y, stopped=(False, False)):
+        """dy/dt for state y at a speed; a body held at a stop has zero velocity and acceleration."""
+        return np.array(kernels.rhs(float(engine_speed_rpm), float(y[0]), float(y[1]), float(y[2]), float(y[3]),
+                                    stopped[0], stopped[1], self.table, self.constants))
+
+
+OUTPUT_UNITS = {
+    "time_s": "s", "engine_speed_rpm": "rpm", "pump_flow_m3s": "m3/s", "engine_flow_m3s": "m3/s",
+    "control_flow_m3s": "m3/s", "gallery_pressure_pa": "Pa", "outlet_pressure_pa": "Pa",
+    "spring_chamber_pressure_pa": "Pa", "orifice_dp_pa": "Pa", "spool_position_m": "m",
+    "valve_opening_m": "m", "ring_position_m": "m", "eccentricity_m": "m", "drive_power_w": "W",
+    "gallery_pressure_pu": "pu", "outlet_pressure_pu": "pu", "pump_flow_pu": "pu", "engine_flow_pu": "pu",
+    "eccentricity_pu": "pu", "valve_opening_pu": "pu",
+}
+
+
+def output_frame(system: PumpSystem, time_s, engine_speed_rpm, states) -> "pd.DataFrame":
+    """The spec §7 time-series columns from states (n x 4) at the given speeds (SI + pu)."""
+    import pandas as pd
+
+    states = np.atleast_2d(np.asarray(states, dtype=float))
+    pump = system.pump
+    op = system.operating_point(np.asarray(engine_speed_rpm, dtype=float), states[:, 0], states[:, 2])
+    pu_p, pu_q = pump.per_unit.pressure, pump.per_unit.flow
+    cols = {
+        "time_s": np.full(len(states), np.nan) if time_s is None else np.asarray(time_s, dtype=float),
+        "engine_speed_rpm": op.engine_speed_rpm,
+        "pump_flow_m3s": op.pump_flow_m3s, "engine_flow_m3s": op.engine_flow_m3s,
+        "control_flow_m3s": op.control_flow_m3s, "gallery_pressure_pa": op.gallery_pressure_pa,
+        "outlet_pressure_pa": op.outlet_pressure_pa, "spring_chamber_pressure_pa": op.spring_chamber_pressure_pa,
+        "orifice_dp_pa": op.orifice_dp_pa, "spool_position_m": states[:, 0], "valve_opening_m": op.valve_opening_m,
+        "ring_position_m": states[:, 2], "eccentricity_m": op.eccentricity_m, "drive_power_w": op.drive_power_w,
+        "gallery_pressure_pu": op.gallery_pressure_pa / pu_p, "outlet_pressure_pu": op.outlet_pressure_pa / pu_p,
+        "pump_flow_pu": op.pump_flow_m3s / pu_q, "engine_flow_pu": op.engine_flow_m3s / pu_q,
+        "eccentricity_pu": op.eccentricity_m / pump.geometry.max_eccentricity,
+        "valve_opening_pu": op.valve_opening_m / pump.valve.hole_diameter,
+    }
+    return pd.DataFrame(cols)
