@@ -1,0 +1,56 @@
+"""Scalar kernels vs the vectorised sub-models, and conservation in the operating point."""
+import numpy as np
+import pytest
+
+from model import kernels, valve
+from model.circuit import gallery_pressure, ofca_pressure_drop
+from model.params import with_overrides
+from model.system import PumpSystem, output_frame
+
+RNG = np.random.default_rng(20130603)
+
+
+def _states(system, n=200):
+    xs = RNG.uniform(-0.1, 1.1, n) * system.upper[0]
+    xr = RNG.uniform(0.0, 1.0, n) * system.upper[1]
+    speed = RNG.uniform(0.0, 5000.0, n)
+    return speed, np.clip(xs, 0, None), xr
+
+
+@pytest.mark.parametrize("variant", [{}, {"valve.flow_law": "orifice"}, {"valve.flow_law": "combined"},
+                                     {"orifice.cd_model": "wuest", "oil.kinematic_viscosity": 2e-4},
+                                     {"circuit.control_flow_to_engine": False}])
+def test_scalar_kernels_equal_vectorised_submodels(reference_pump, variant):
+    system = PumpSystem(with_overrides(reference_pump, variant))
+    speed, xs, xr = _states(system)
+    op = system.operating_point(speed, xs, xr)
+    for i in range(len(speed)):
+        qp, qc, qe, pg, p1, dpo, h, e = kernels.operating_point(speed[i], xs[i], xr[i], system.table,
+                                                                system.constants)
+        assert qp == pytest.approx(op.pump_flow_m3s[i], rel=1e-12, abs=1e-18)
+        assert qc == pytest.approx(op.control_flow_m3s[i], rel=1e-9, abs=1e-18)
+        assert pg == pytest.approx(op.gallery_pressure_pa[i], rel=1e-10, abs=1e-6)
+        assert dpo == pytest.approx(op.orifice_dp_pa[i], rel=1e-9, abs=1e-6)
+
+
+def test_operating_point_conserves_flow_and_pressure(reference_system):
+    """Q_pump = Q_engine + Q_ctrl; P1 = P_g + dP_ofca; the control flow passes restrictor and window."""
+    system = reference_system
+    pump = system.pump
+    speed, xs, xr = _states(system, 300)
+    frame = output_frame(system, None, speed, np.column_stack([xs, 0 * xs, xr, 0 * xr]))
+    np.testing.assert_allclose(frame.pump_flow_m3s, frame.engine_flow_m3s + frame.control_flow_m3s, rtol=1e-13)
+    np.testing.assert_allclose(frame.gallery_pressure_pa, gallery_pressure(frame.engine_flow_m3s, pump.circuit))
+    np.testing.assert_allclose(frame.outlet_pressure_pa,
+                               frame.gallery_pressure_pa + ofca_pressure_drop(frame.engine_flow_m3s, pump.circuit))
+    q_restrictor = valve.restrictor_flow(frame.orifice_dp_pa, pump.orifice.discharge_coefficient, pump)
+    q_window = valve.valve_conductance(frame.valve_opening_m, pump) * frame.spring_chamber_pressure_pa
+    np.testing.assert_allclose(q_restrictor, frame.control_flow_m3s, rtol=1e-9, atol=1e-15)
+    np.testing.assert_allclose(q_window, frame.control_flow_m3s, rtol=1e-9, atol=1e-15)
+    np.testing.assert_allclose(frame.drive_power_w, frame.outlet_pressure_pa * frame.pump_flow_m3s)
+
+
+def test_spool_equilibrium_pressure_is_preload_over_area(reference_system):
+    """Cracking: P_g A_s = k_s x_s0 -> ~3.0 bar on the reference set (spec §4)."""
+    s = reference_system.pump.spool
+    assert s.spring_rate * s.precompression / s.area == pytest.approx(2.9975e5, rel=1e-4)
