@@ -21,10 +21,13 @@ rerun-sdk 0.41 quirks this module works around:
   1e9, integers included), so integer nanoseconds must be passed as ``timedelta64[ns]``.
 * A ``RecordingStream`` writes the ``.rrd`` footer only on ``disconnect()``, and a dropped stream
   is kept alive by the SDK until ``rerun.bindings.flush_and_cleanup_orphaned_recordings()`` runs.
+* ``RecordingStream.save(path, default_blueprint=...)`` leaks its internal blueprint stream
+  (about 0.7 MB per file); see :func:`_save_with_blueprint`.
 """
 
 from __future__ import annotations
 
+import hashlib
 import math
 import os
 import re
@@ -33,7 +36,6 @@ import shutil
 import subprocess
 import sys
 import uuid
-import hashlib
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -130,7 +132,7 @@ PANELS: tuple[Panel, ...] = (
 )
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class RunSeries:
     """One run as handed to :func:`write_study_recording`.
 
@@ -452,27 +454,68 @@ def _write_atomically(
 ) -> T:
     """Open a stream on a temporary file next to ``path``, ``log`` into it, then move it in place.
 
-    The stream is always disconnected (which writes the footer) and orphaned SDK recordings are
+    The streams are always disconnected (which writes the footer) and orphaned SDK recordings are
     cleaned up, so a long-lived worker process does not keep every stream it ever opened.
     On error the temporary file is removed and ``path`` is left untouched.
     """
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.tmp")
     stream = rr.RecordingStream(application_id, recording_id=recording_id)
+    blueprint_stream = None
     done = False
     try:
-        stream.save(tmp, default_blueprint=blueprint)
+        blueprint_stream = _save_with_blueprint(stream, tmp, blueprint, application_id)
         result = log(stream)
         done = True
     finally:
         stream.disconnect()
-        del stream
+        if blueprint_stream is not None:
+            blueprint_stream.disconnect()
+        del stream, blueprint_stream
         _cleanup_orphaned_recordings()
         if done:
             os.replace(tmp, path)
         else:
             tmp.unlink(missing_ok=True)
     return result
+
+
+# rerun-sdk 0.41 `RecordingStream.save(path, default_blueprint=...)` builds the blueprint in a
+# hidden in-memory stream that it never disconnects: ~0.7 MB stays allocated per saved file
+# (measured: 300 files -> +230 MB RSS, orphan cleanup does not free it). We build that stream
+# ourselves, with the same SDK calls, so we can disconnect it. Falls back to the public call if
+# those internals move.
+_OWN_BLUEPRINT_STREAM = all(
+    (
+        hasattr(rr.bindings, "new_blueprint"),
+        hasattr(rr.bindings, "save"),
+        hasattr(rr.RecordingStream, "_from_native"),
+        hasattr(rrb.Blueprint, "_log_to_stream"),
+    )
+)
+
+
+def _save_with_blueprint(
+    stream: rr.RecordingStream, path: Path, blueprint: rrb.Blueprint, application_id: str
+) -> rr.RecordingStream | None:
+    """``stream.save(path, default_blueprint=blueprint)``; returns the blueprint stream to disconnect."""
+    if not _OWN_BLUEPRINT_STREAM:
+        stream.save(path, default_blueprint=blueprint)
+        return None
+    blueprint_stream = rr.RecordingStream._from_native(
+        rr.bindings.new_blueprint(
+            application_id=application_id, make_default=False, make_thread_default=False, default_enabled=True
+        )
+    )
+    blueprint_stream.set_time("blueprint", sequence=0)
+    blueprint._log_to_stream(blueprint_stream)
+    rr.bindings.save(
+        path=str(path),
+        default_blueprint=blueprint_stream.memory_recording().storage,
+        recording=stream.to_native(),
+        write_footer=True,
+    )
+    return blueprint_stream
 
 
 def _cleanup_orphaned_recordings() -> None:
@@ -612,7 +655,9 @@ def write_study_recording(
             if run.run_id in written:
                 raise ValueError(f"run {run.run_id!r} given twice")
             decimated |= _log_run(stream, run, decimate_to)
-            _send_property(stream, f"run_{entity_part(run.run_id)}", {"label": run.label, **(run.properties or {})})
+            stream.flush()  # else a fast producer queues the file writer's backlog in memory
+            run_info = {"run_id": run.run_id, "label": run.label, **(run.properties or {})}
+            _send_property(stream, f"run_{entity_part(run.run_id)}", run_info)
             written.add(run.run_id)
             if decimate_to is None and len(written) >= max_runs:
                 break

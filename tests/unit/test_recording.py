@@ -8,7 +8,9 @@ the stated 1e-9 relative tolerance is loose by design.
 
 from __future__ import annotations
 
+import gc
 import sys
+import weakref
 from collections import defaultdict
 from pathlib import Path
 
@@ -261,7 +263,7 @@ def test_run_recording_round_trip(tmp_path):
     assert props["label"] == "spool.spring_rate x1.5"
     assert props["spool.spring_rate"] == 1.5 and props["regulated_pressure_pa"] == 3.0e5
     assert "note" not in props
-    text = read_static(path, "TextDocument:text")[rec.TEXT_ENTITY]
+    text = read_static(path, "TextDocument:text")[rec.TEXT_ENTITY][0]
     assert "regulated_pressure [bar]" in text and "| 3 |" in text
 
 
@@ -322,7 +324,7 @@ def test_study_overlays_all_runs(tmp_path):
     assert len({colours[f"/eccentricity/{r}"][0] for r in frames}) == 3  # one colour per level
 
     assert blueprint_view_names(summary.path) == {p.title for p in PANELS} | {"Runs"}
-    text = read_static(summary.path, "TextDocument:text")[rec.TEXT_ENTITY]
+    text = read_static(summary.path, "TextDocument:text")[rec.TEXT_ENTITY][0]
     assert "regulated_pressure [bar]" in text and "spool.spring_rate x1.5" in text and "| 3.2 |" in text
     study = read_properties(summary.path, "study")
     assert study["design"] == "one_at_a_time" and study["seed"] == 7 and study["runs_written"] == 3
@@ -368,6 +370,25 @@ def test_study_reports_runs_without_series(tmp_path):
     )
     assert (summary.runs_written, summary.runs_skipped) == (2, 1)
     assert "1 run-table rows not shown" in summary.note
+
+
+def test_study_does_not_hold_earlier_runs(tmp_path):
+    """Memory stays flat because each run's frame is released once logged (weak references)."""
+    alive_when_yielding: list[int] = []
+    refs: list[weakref.ref] = []
+
+    def runs():
+        for i in range(6):
+            gc.collect()
+            alive_when_yielding.append(sum(r() is not None for r in refs))
+            frame = synthetic_timeseries(f"r{i}", n_rows=30, seed=i)
+            refs.append(weakref.ref(frame))
+            yield RunSeries(f"r{i}", f"run {i}", frame)
+            del frame
+
+    table = pd.DataFrame({"run_id": [f"r{i}" for i in range(6)]})
+    write_study_recording(tmp_path / "s.rrd", study_name="flat", runs=runs(), run_table=table)
+    assert max(alive_when_yielding) <= 1  # at most the run just logged is still referenced
 
 
 # --------------------------------------------------------------------------------------------
