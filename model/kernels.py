@@ -75,7 +75,7 @@ def constants(pump: Pump, table_points: int) -> Constants:
         de_table=pump.geometry.max_eccentricity / (table_points - 1),
         g0=g[0], g1=g[1], g2=g[2], g3=g[3], o0=o[0], o1=o[1], o2=o[2], o3=o[3],
         subtract_control=1.0 if pump.circuit.control_flow_to_engine else 0.0,
-        rho=pump.oil.density, mu=pump.oil.dynamic_viscosity, nu=pump.oil.kinematic_viscosity,
+        rho=pump.oil.density_kgm3, mu=pump.oil.dynamic_viscosity, nu=pump.oil.viscosity_m2s,
         area_s=pump.spool.area, k_s=pump.spool.spring_rate, x_s0=pump.spool.precompression,
         overlap=pump.spool.overlap, b_s=pump.spool_damping, m_s=pump.spool.mass,
         r_h=0.5 * pump.valve.hole_diameter, wall=pump.valve.wall_thickness,

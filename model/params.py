@@ -128,15 +128,55 @@ class Geometry(_Checked):
 
 @dataclass(frozen=True, kw_only=True)
 class Oil(_Checked):
+    """Oil properties; with ``temperature_c`` set, nu(T) by Walther and rho(T) (model-spec §5).
+
+    Walther / ASTM D341: log10 log10(nu + 0.7) = A - B log10(T), nu in cSt, T in K (5W-30:
+    A = 7.9999, B = 3.1077).  rho(T) = rho_15 (1 - 6.5e-4 (T - 15)) when ``density_15c`` is given,
+    else ``density`` is used as is.  Give either ``kinematic_viscosity`` or ``temperature_c``.
+    """
+
     _section = "oil"
-    density: float = _num(0.0, lo_open=True, unit="kg/m3")
-    kinematic_viscosity: float = _num(0.0, lo_open=True, unit="m2/s")
+    density: float | None = _num(0.0, lo_open=True, optional=True, default=None, unit="kg/m3")
+    kinematic_viscosity: float | None = _num(0.0, lo_open=True, optional=True, default=None, unit="m2/s")
     bulk_modulus: float = _num(0.0, lo_open=True, default=1.0e9, unit="Pa")
+    temperature_c: float | None = _num(-40.0, 200.0, optional=True, default=None, unit="degC")
+    walther_a: float = _num(0.0, lo_open=True, default=7.9999)
+    walther_b: float = _num(0.0, lo_open=True, default=3.1077)
+    density_15c: float | None = _num(0.0, lo_open=True, optional=True, default=None, unit="kg/m3")
+
+    def __post_init__(self):
+        super().__post_init__()
+        if self.temperature_c is None:
+            for key in ("density", "kinematic_viscosity"):
+                if getattr(self, key) is None:
+                    raise ParameterError(f"oil.{key}", "missing; allowed: a number > 0 (or set oil.temperature_c)")
+            return
+        if self.kinematic_viscosity is not None:
+            raise ParameterError("oil.kinematic_viscosity", f"got {self.kinematic_viscosity:g} together with "
+                                 "oil.temperature_c; allowed: one of the two (null this one)")
+        if self.density is None and self.density_15c is None:
+            raise ParameterError("oil.density", "missing; allowed: a number > 0 (or give oil.density_15c)")
+
+    @property
+    def density_kgm3(self) -> float:
+        """rho [kg/m3] at the oil temperature."""
+        if self.temperature_c is not None and self.density_15c is not None:
+            return self.density_15c * (1.0 - 6.5e-4 * (self.temperature_c - 15.0))
+        return self.density
+
+    @property
+    def viscosity_m2s(self) -> float:
+        """nu [m2/s]: given, or Walther's nu(T)."""
+        if self.temperature_c is None:
+            return self.kinematic_viscosity
+        t_k = self.temperature_c + 273.15
+        nu_cst = 10.0 ** (10.0 ** (self.walther_a - self.walther_b * math.log10(t_k))) - 0.7
+        return nu_cst * 1e-6
 
     @property
     def dynamic_viscosity(self) -> float:
         """mu = nu * rho [Pa s]."""
-        return self.kinematic_viscosity * self.density
+        return self.viscosity_m2s * self.density_kgm3
 
 
 def _coefficients(key: str, value: Any, n_min: int) -> tuple[float, ...]:

@@ -66,7 +66,7 @@ def wuest_discharge_coefficient(reynolds, delta: float = 0.2, cap: float = VON_M
 def restrictor_flow(orifice_dp_pa, discharge_coefficient, pump: Pump):
     """Q = C_d A_o sqrt(2 dP / rho) [m3/s] (eq 2.11 in its standard form; model-spec §2)."""
     return discharge_coefficient * pump.orifice.area * np.sqrt(
-        2.0 * np.maximum(np.asarray(orifice_dp_pa), 0.0) / pump.oil.density)
+        2.0 * np.maximum(np.asarray(orifice_dp_pa), 0.0) / pump.oil.density_kgm3)
 
 
 def poiseuille_split(outlet_pressure_pa, conductance, orifice_c):
@@ -88,7 +88,7 @@ def _quadratic_split(p1, conductance, a_total):
 
 
 def _split_constant_cd(law: str, p1, opening_m, cd_orifice, pump: Pump):
-    rho = pump.oil.density
+    rho = pump.oil.density_kgm3
     a_o = 0.5 * rho / (cd_orifice * pump.orifice.area) ** 2          # dP_o = a_o Q^2
     if law == "poiseuille":
         c = 1.0 / np.sqrt(a_o)
@@ -113,7 +113,7 @@ def restrictor_discharge_coefficient(flow_m3s, pump: Pump):
     o = pump.orifice
     if o.cd_model == "constant":
         return np.full_like(np.asarray(flow_m3s, dtype=float), o.discharge_coefficient)
-    reynolds = 4.0 * np.abs(flow_m3s) / (np.pi * o.diameter * pump.oil.kinematic_viscosity)
+    reynolds = 4.0 * np.abs(flow_m3s) / (np.pi * o.diameter * pump.oil.viscosity_m2s)
     return wuest_discharge_coefficient(reynolds, o.wuest_delta, o.discharge_coefficient)
 
 

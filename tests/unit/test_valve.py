@@ -45,7 +45,7 @@ def test_wuest_cd_is_continuous_at_the_cap():
 
 def _root_split(p1, h, pump, cd):
     """Independent split: find dP_o with restrictor flow == window flow (no closed form)."""
-    rho, r_h = pump.oil.density, pump.valve.hole_diameter / 2
+    rho, r_h = pump.oil.density_kgm3, pump.valve.hole_diameter / 2
     area_v = valve.segment_area(h, r_h)
     k = valve.valve_conductance(h, pump)
 
