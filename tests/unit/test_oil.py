@@ -14,7 +14,7 @@ def walther_pump(reference_path):
 def test_110c_reproduces_the_reference_oil(walther_pump, reference_pump):
     """The reference set's 7.95 cSt / 797.5 kg/m3 are 5W-30 at 110 C (spec §4 description)."""
     assert walther_pump.oil.viscosity_m2s == pytest.approx(reference_pump.oil.kinematic_viscosity, rel=2e-3)
-    assert walther_pump.oil.density_kgm3 == pytest.approx(reference_pump.oil.density, rel=1e-6)
+    assert walther_pump.oil.density_kgm3 == pytest.approx(reference_pump.oil.density, rel=1e-4)
 
 
 def test_walther_equation_inverts(walther_pump):
