@@ -1,0 +1,194 @@
+"""``vdop-doe``: validate, expand, run, show and view design-of-experiments studies.
+
+Thin commands over :mod:`pipeline.study`, :mod:`pipeline.runner` and :mod:`pipeline.store`.
+Exit codes: 0 all runs ok, 1 some runs failed, 2 bad input (nothing written), 130 interrupted.
+"""
+from __future__ import annotations
+
+import sys
+from enum import Enum
+from pathlib import Path
+from typing import Annotated, Optional
+
+import pandas as pd
+import typer
+
+from . import store
+from .runner import run_study, unique_cases
+from .store import LockError, PathError
+from .study import Study, StudyError, load_study, parse_overrides
+
+app = typer.Typer(no_args_is_help=True, add_completion=False, pretty_exceptions_enable=False,
+                  help="Batch design-of-experiments runs of the VDOP model (Celebi 2013).")
+
+EXIT_OK, EXIT_FAILED_RUNS, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
+SHOW_COLUMNS = ("label", "status", "cracking_speed_rpm", "onset_speed_rpm", "regulated_pressure_pa",
+                "max_gallery_pressure_pa", "min_eccentricity_pu", "max_valve_opening_pu", "oscillating",
+                "energy_saved_j", "wall_time_s")
+
+
+class Backend(str, Enum):
+    loky = "loky"
+    dask = "dask"
+
+
+StudyFile = Annotated[Path, typer.Argument(help="Study file (YAML), e.g. configs/springs.yaml.")]
+StudyFolder = Annotated[Path, typer.Argument(help="Study results folder, e.g. results/springs.")]
+SetOption = Annotated[Optional[list[str]], typer.Option(
+    "--set", help="Override a study key, KEY=VALUE (VALUE read as YAML), e.g. "
+                  "--set 'scenario.profile={kind: steady, speeds_rpm: [3000]}'. Repeatable.")]
+
+
+def _fail(message: str) -> typer.Exit:
+    typer.echo(f"error: {message}", err=True)
+    return typer.Exit(EXIT_BAD_INPUT)
+
+
+def _load(path: Path, sets: list[str] | None) -> Study:
+    try:
+        return load_study(path, parse_overrides(sets or []))
+    except StudyError as err:
+        raise _fail(str(err)) from None
+
+
+@app.command()
+def validate(study_file: StudyFile, set_: SetOption = None) -> None:
+    """Check a study file as a whole; runs nothing."""
+    study = _load(study_file, set_)
+    n = len(unique_cases(study.run_cases()))
+    typer.echo(f"{study_file}: ok: study {study.name!r}, design {study.design}, "
+               f"{len(study.factors)} factor(s), {n} run(s), solver {study.solver}")
+
+
+@app.command()
+def expand(study_file: StudyFile, set_: SetOption = None) -> None:
+    """Print the run matrix and its size; runs nothing."""
+    study = _load(study_file, set_)
+    all_cases = study.run_cases()
+    cases = unique_cases(all_cases)
+    keys = list(dict.fromkeys(k for rc in cases for k in rc.case.values))
+    frame = pd.DataFrame([{"run_id": rc.run_id, "label": rc.case.label,
+                           **{k: rc.case.values.get(k) for k in keys},
+                           "note": "invalid: " + rc.invalid if rc.invalid else ""} for rc in cases])
+    with pd.option_context("display.max_rows", None, "display.max_columns", None, "display.width", 200):
+        typer.echo(frame.to_string(index=False))
+    dupes = len(all_cases) - len(cases)
+    typer.echo(f"{len(cases)} run(s) (design {study.design}, {len(study.factors)} factor(s)"
+               + (f", {dupes} duplicate row(s) merged" if dupes else "") + ")")
+
+
+@app.command()
+def run(
+    study_file: StudyFile,
+    jobs: Annotated[Optional[int], typer.Option("--jobs", "-j", help="Parallel workers (default: the study's jobs; -1 all cores).")] = None,
+    out: Annotated[Optional[Path], typer.Option("--out", help="Results root instead of ./results.")] = None,
+    force: Annotated[bool, typer.Option("--force", help="Run every run again, even finished ones.")] = False,
+    rerun_failed: Annotated[bool, typer.Option("--rerun-failed", help="Run failed runs again.")] = False,
+    no_rrd: Annotated[bool, typer.Option("--no-rrd", help="Write no Rerun recordings.")] = False,
+    rrd_per_run: Annotated[bool, typer.Option("--rrd-per-run", help="One .rrd per run even for > 50 runs.")] = False,
+    backend: Annotated[Backend, typer.Option("--backend", help="Parallel backend.")] = Backend.loky,
+    set_: SetOption = None,
+) -> None:
+    """Run a study; finished runs are skipped, so an interrupted study resumes."""
+    study = _load(study_file, set_)
+    if jobs is not None and not (jobs >= 1 or jobs == -1):
+        raise _fail(f"--jobs: got {jobs}; allowed: an integer >= 1, or -1 for all cores")
+    try:
+        layout = store.study_layout(store.results_root(out), study.name)
+    except PathError as err:
+        raise _fail(f"{study_file}: {err}") from None
+    try:
+        outcome = run_study(study, layout, jobs=jobs, force=force, rerun_failed=rerun_failed,
+                            backend=backend.value, recordings=not no_rrd, rrd_per_run=rrd_per_run or None,
+                            argv=sys.argv)
+    except LockError as err:
+        raise _fail(str(err)) from None
+    _summary(study, layout, outcome)
+    if outcome.interrupted:
+        typer.echo("interrupted: finished runs are saved; run the same command again to resume", err=True)
+        raise typer.Exit(EXIT_INTERRUPTED)
+    raise typer.Exit(EXIT_FAILED_RUNS if len(outcome.failed) else EXIT_OK)
+
+
+def _summary(study: Study, layout: store.StudyLayout, outcome) -> None:
+    table = outcome.table
+    ok = int((table["status"] == "ok").sum())
+    typer.echo(f"{study.name}: {outcome.total} run(s): {ok} ok, {len(outcome.failed)} failed"
+               + (f", {outcome.missing} not run" if outcome.missing else "")
+               + f"; {outcome.executed} run now, {outcome.skipped} already done; {outcome.wall_s:.1f} s")
+    for row in outcome.failed.head(10).itertuples(index=False):
+        typer.echo(f"  failed: {row.label} [{row.status}] {row.message}")
+    if len(outcome.failed) > 10:
+        typer.echo(f"  ... {len(outcome.failed) - 10} more in runs.parquet")
+    if outcome.pruned:
+        typer.echo(f"removed the files of {outcome.pruned} run(s) no longer in the study")
+    for note in outcome.notes:
+        typer.echo(note)
+    typer.echo(f"results: {layout.root}")
+
+
+def _layout(folder: Path) -> store.StudyLayout:
+    try:
+        return store.layout_of(folder)
+    except PathError as err:
+        raise _fail(str(err)) from None
+
+
+@app.command()
+def show(
+    folder: StudyFolder,
+    all_columns: Annotated[bool, typer.Option("--all", help="Every column, in SI units.")] = False,
+) -> None:
+    """Print the metrics table of a study (pressures in bar unless --all)."""
+    table = pd.read_parquet(_layout(folder).runs_parquet)
+    if not all_columns:
+        table = table[[c for c in SHOW_COLUMNS if c in table.columns]].copy()
+        pressures = [c for c in table.columns if c.endswith("_pa")]
+        table[pressures] = table[pressures] * 1e-5
+        table = table.rename(columns={c: c.removesuffix("_pa") + "_bar" for c in pressures})
+    with pd.option_context("display.max_rows", None, "display.max_columns", None, "display.width", 250,
+                           "display.float_format", "{:.6g}".format):
+        typer.echo(table.to_string(index=False))
+
+
+@app.command()
+def view(
+    folder: StudyFolder,
+    run_id: Annotated[Optional[str], typer.Option("--run", help="A run id (or unique prefix) instead of the study overview.")] = None,
+) -> None:
+    """Open the study's Rerun recording (or one run's) in the viewer."""
+    layout = _layout(folder)
+    try:
+        from . import recording
+    except ImportError:
+        raise _fail("pipeline.recording is not available; install rerun-sdk") from None
+    if run_id is None:
+        path = layout.study_rrd
+        if not path.is_file():
+            raise _fail(f"{path}: no study recording; run the study without --no-rrd")
+    else:
+        path = _run_recording(layout, run_id, recording)
+    typer.echo(recording.open_viewer(path))
+
+
+def _run_recording(layout: store.StudyLayout, run_id: str, recording) -> Path:
+    """The run's .rrd, written now from its stored time series when it is missing."""
+    table = pd.read_parquet(layout.runs_parquet)
+    matches = table[table["run_id"].str.startswith(run_id)]
+    if len(matches) != 1:
+        found = "no run" if matches.empty else f"{len(matches)} runs"
+        raise _fail(f"--run {run_id!r}: {found} in {layout.runs_parquet} match; allowed: one of "
+                    + ", ".join(table["run_id"].head(5)) + (" ..." if len(table) > 5 else ""))
+    row = matches.iloc[0]
+    path = layout.run_rrd_path(row["run_id"])
+    if not path.is_file():
+        series = layout.timeseries_path(row["run_id"])
+        if not series.is_file():
+            raise _fail(f"run {row['run_id']} has no time series (status {row['status']}: {row['message']})")
+        recording.write_run_recording(path, run_id=row["run_id"], label=row["label"],
+                                      timeseries=pd.read_parquet(series))
+    return path
+
+
+if __name__ == "__main__":
+    app()

@@ -1,0 +1,401 @@
+"""Run a study: parallel execution (joblib loky, or Dask), failure capture, resume.
+
+Each run is one task that simulates, writes its time series and then its record (both atomic,
+see :mod:`pipeline.store`) and returns a small outcome for the progress line.  Finished runs are
+skipped on the next invocation because their records exist; ``runs.parquet`` is rebuilt from
+the records at the end of every invocation (also after Ctrl-C or an error), so it never depends
+on worker count, completion order or on having resumed.
+
+Failure is data, bugs are loud: a run whose result has ``success False`` (solver failure,
+timeout, chattering) or whose sampled combination the parameter checks reject becomes a row with
+its status, message and NaN metrics.  Nothing else is caught.
+"""
+from __future__ import annotations
+
+import contextlib
+import importlib
+import logging
+import os
+import platform
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from datetime import datetime, timezone
+from importlib import metadata
+from pathlib import Path
+from typing import Any, Iterable, Iterator, TextIO
+
+import pandas as pd
+
+from model import MODEL_VERSION
+from model.params import get_value
+from model.simulate import OUTPUT_UNITS, Scenario, SolverOptions, simulate
+
+from . import store
+from .designs import RunCase, file_digest
+from .store import StudyLayout
+from .study import Study
+
+__all__ = ["RunTask", "RunOutcome", "StudyOutcome", "BACKENDS", "execute", "plan", "run_study",
+           "write_study_overview", "RRD_PER_RUN_MAX", "STATUS_INVALID"]
+
+STATUS_INVALID = "invalid"
+RRD_PER_RUN_MAX = 50            # studies up to this size get one .rrd per run by default
+_KEEP_ON_FAILURE = ("solver_steps", "solver_nfev", "wall_time_s")   # facts about the attempt itself
+
+
+@dataclass(frozen=True)
+class RunTask:
+    """Everything a worker needs for one run (pickled to loky/Dask workers)."""
+
+    run_case: RunCase
+    scenario: Scenario
+    solver: str
+    solver_options: dict[str, Any]
+    timeout_s: float | None
+    measured: pd.DataFrame | None
+    layout: StudyLayout
+    write_rrd: bool = False
+
+
+@dataclass(frozen=True)
+class RunOutcome:
+    run_id: str
+    label: str
+    status: str
+    message: str
+
+
+@dataclass
+class StudyOutcome:
+    """What one invocation did; ``table`` is the rebuilt runs.parquet."""
+
+    total: int
+    executed: int
+    skipped: int
+    table: pd.DataFrame
+    wall_s: float
+    interrupted: bool = False
+    pruned: int = 0
+    duplicates: int = 0
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def failed(self) -> pd.DataFrame:
+        return self.table[self.table["status"] != "ok"]
+
+    @property
+    def missing(self) -> int:
+        return self.total - len(self.table)
+
+
+# ------------------------------------------------------------------------------ one run
+
+
+def execute(task: RunTask) -> RunOutcome:
+    """Simulate one case and store it; runs inside a worker."""
+    rc, layout = task.run_case, task.layout
+    rows = None
+    if rc.pump is None:
+        status, message, metrics = STATUS_INVALID, rc.invalid or "invalid parameters", {}
+    else:
+        options = SolverOptions(**task.solver_options) if task.solver_options else None
+        result = simulate(rc.pump, task.scenario, solver=task.solver, options=options,
+                          wall_time_limit_s=task.timeout_s, measured=task.measured)
+        status, message = result.status, result.message
+        if result.success:
+            metrics = dict(result.metrics)
+            rows = store.write_timeseries(layout.timeseries_path(rc.run_id), rc.run_id, result.timeseries,
+                                          OUTPUT_UNITS)
+            if task.write_rrd:
+                _write_run_rrd(task, result.timeseries, metrics)
+        else:
+            layout.timeseries_path(rc.run_id).unlink(missing_ok=True)   # no stale series for a failure
+            metrics = {k: result.metrics.get(k) for k in _KEEP_ON_FAILURE}
+    store.write_record(layout.record_path(rc.run_id), {
+        "run_id": rc.run_id, "case_index": rc.case.index, "label": rc.case.label, "values": rc.case.values,
+        "status": status, "message": message, "metrics": metrics, "timeseries_rows": rows,
+        "solver": task.solver, "timeout_s": task.timeout_s, "model_version": MODEL_VERSION,
+    })
+    return RunOutcome(rc.run_id, rc.case.label, status, message)
+
+
+def _recording():
+    """pipeline.recording if it is importable (it is optional for running a study)."""
+    try:
+        return importlib.import_module("pipeline.recording")
+    except ImportError:
+        return None
+
+
+def _write_run_rrd(task: RunTask, timeseries: pd.DataFrame, metrics: dict[str, Any]) -> None:
+    recording = _recording()
+    if recording is None:
+        return
+    rc = task.run_case
+    recording.write_run_recording(task.layout.run_rrd_path(rc.run_id), run_id=rc.run_id, label=rc.case.label,
+                                  timeseries=timeseries, properties={**rc.case.values, **metrics})
+
+
+# ------------------------------------------------------------------------------ planning
+
+
+def plan(run_cases: list[RunCase], records: dict[str, dict], *, force: bool = False, rerun_failed: bool = False,
+         timeout_s: float | None = None) -> list[RunCase]:
+    """The runs to execute now: missing ones, all with ``force``, failed ones with ``rerun_failed``.
+
+    A run that timed out is also run again when the timeout is now longer than it had.
+    """
+    todo = []
+    for rc in run_cases:
+        record = records.get(rc.run_id)
+        if force or record is None:
+            todo.append(rc)
+        elif record["status"] != "ok" and rerun_failed:
+            todo.append(rc)
+        elif record["status"] == "timeout" and _longer(timeout_s, record.get("timeout_s")):
+            todo.append(rc)
+    return todo
+
+
+def _longer(now: float | None, before: float | None) -> bool:
+    return before is not None and (now is None or now > before)
+
+
+def unique_cases(run_cases: list[RunCase]) -> list[RunCase]:
+    seen: set[str] = set()
+    return [rc for rc in run_cases if not (rc.run_id in seen or seen.add(rc.run_id))]
+
+
+# ----------------------------------------------------------------------------- execution
+
+
+# Every run executes in a worker process whose BLAS/OpenMP pools have one thread: OpenBLAS
+# results differ in the last bits with its thread count, the adaptive stepper amplifies that
+# (~1e-9 relative in the metrics), and results must not depend on --jobs or the machine.
+ONE_THREAD_ENV = {var: "1" for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
+                                       "BLIS_NUM_THREADS", "VECLIB_MAXIMUM_THREADS", "NUMEXPR_NUM_THREADS",
+                                       "NUMBA_NUM_THREADS")}
+
+
+def _loky(tasks: list[RunTask], jobs: int) -> Iterator[RunOutcome]:
+    from joblib import Parallel, delayed, parallel_config
+
+    if jobs == 1:                   # joblib would run n_jobs=1 in this process, with all BLAS threads
+        yield from _one_loky_worker(tasks)
+        return
+    with parallel_config(backend="loky", inner_max_num_threads=1):
+        yield from Parallel(n_jobs=jobs, return_as="generator_unordered")(delayed(execute)(t) for t in tasks)
+
+
+def _one_loky_worker(tasks: list[RunTask]) -> Iterator[RunOutcome]:
+    from concurrent.futures import as_completed
+
+    from joblib.externals.loky import ProcessPoolExecutor   # its own pool, not joblib's reusable one
+
+    executor = ProcessPoolExecutor(max_workers=1, env=ONE_THREAD_ENV)
+    try:
+        for future in as_completed([executor.submit(execute, t) for t in tasks]):
+            yield future.result()
+    finally:
+        executor.shutdown(wait=False, kill_workers=True)    # nothing left running after Ctrl-C
+
+
+def _dask(tasks: list[RunTask], jobs: int) -> Iterator[RunOutcome]:
+    """joblib's dask backend on a local cluster bound to 127.0.0.1 (it needs a Client)."""
+    from dask.distributed import Client, LocalCluster
+    from joblib import Parallel, delayed, parallel_config
+
+    workers = jobs if jobs > 0 else (os.cpu_count() or 1)
+    with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
+                      dashboard_address="127.0.0.1:0", silence_logs=logging.ERROR, env=ONE_THREAD_ENV) as cluster, \
+            Client(cluster), parallel_config(backend="dask"):
+        yield from Parallel(n_jobs=workers, return_as="generator_unordered")(delayed(execute)(t) for t in tasks)
+
+
+def _inline(tasks: list[RunTask], jobs: int) -> Iterator[RunOutcome]:
+    """In this process, one run after another (debugging; BLAS threads as this process has them)."""
+    return map(execute, tasks)
+
+
+BACKENDS = {"loky": _loky, "dask": _dask, "inline": _inline}
+
+
+def _outcomes(tasks: list[RunTask], jobs: int, backend: str) -> Iterator[RunOutcome]:
+    if backend not in BACKENDS:
+        raise ValueError(f"backend: got {backend!r}; allowed: {', '.join(BACKENDS)}")
+    return BACKENDS[backend](tasks, jobs) if tasks else iter(())
+
+
+class Progress:
+    """done/total, failures and ETA as plain lines on a stream (rewritten in place on a TTY)."""
+
+    def __init__(self, name: str, total: int, already: int, stream: TextIO, every_s: float = 2.0):
+        self.name, self.total, self.done, self.failed = name, total, already, 0
+        self.stream, self.every_s, self.started = stream, every_s, time.perf_counter()
+        self.new, self.last = 0, -1.0
+        self.tty = hasattr(stream, "isatty") and stream.isatty()
+
+    def update(self, outcome: RunOutcome) -> None:
+        self.done, self.new = self.done + 1, self.new + 1
+        self.failed += outcome.status != "ok"
+        now = time.perf_counter()
+        if self.tty or now - self.last >= self.every_s or self.done == self.total:
+            self.last = now
+            self._print(now)
+
+    def _print(self, now: float) -> None:
+        elapsed = now - self.started
+        eta = elapsed / self.new * (self.total - self.done) if self.new else float("nan")
+        line = (f"{self.name}: {self.done}/{self.total} runs, {self.failed} failed, "
+                f"{elapsed:.1f} s elapsed, ETA {eta:.1f} s")
+        end = "\n" if not self.tty or self.done == self.total else ""
+        self.stream.write(("\r" + line if self.tty else line) + end)
+        self.stream.flush()
+
+
+def run_study(study: Study, layout: StudyLayout, *, jobs: int | None = None, force: bool = False,
+              rerun_failed: bool = False, backend: str = "loky", recordings: bool = True,
+              rrd_per_run: bool | None = None, progress: TextIO | None = sys.stderr,
+              argv: list[str] | None = None) -> StudyOutcome:
+    """Execute the runs of ``study`` that are not done and rebuild its results folder.
+
+    ``recordings`` False skips every .rrd; ``rrd_per_run`` None follows the study (default: per-run
+    recordings when the study has <= RRD_PER_RUN_MAX runs).  KeyboardInterrupt is absorbed into
+    ``interrupted=True`` after the results folder is made consistent; other errors propagate.
+    """
+    started_at, t0 = _now(), time.perf_counter()
+    all_cases = study.run_cases()
+    cases = unique_cases(all_cases)
+    jobs = jobs if jobs is not None else study.jobs
+    per_run = rrd_per_run if rrd_per_run is not None else study.rrd_per_run
+    per_run = recordings and (per_run if per_run is not None else len(cases) <= RRD_PER_RUN_MAX)
+    with store.study_lock(layout):
+        layout.make_dirs()
+        store.clean_temporaries(layout)
+        store.write_table(layout.design_parquet, _design_table(all_cases))
+        records = store.trusted_records(layout, [rc.run_id for rc in cases])
+        todo = plan(cases, records, force=force, rerun_failed=rerun_failed, timeout_s=study.timeout_s)
+        scenario = Scenario(study.profile, study.output_rate_hz)
+        tasks = [RunTask(rc, scenario, study.solver, study.solver_options, study.timeout_s, study.measured,
+                         layout, per_run) for rc in todo]
+        outcome = StudyOutcome(len(cases), 0, len(cases) - len(todo), pd.DataFrame(), 0.0,
+                               duplicates=len(all_cases) - len(cases))
+        meter = Progress(study.name, len(cases), outcome.skipped, progress) if progress else None
+        manifest = _manifest(study, layout, started_at, argv, backend, jobs)
+        store.write_manifest(layout, {**manifest, "complete": False})
+        complete = False
+        try:
+            for result in _outcomes(tasks, jobs, backend):
+                outcome.executed += 1
+                if meter:
+                    meter.update(result)
+            complete = True
+        except KeyboardInterrupt:
+            outcome.interrupted = True
+        finally:
+            _finish(study, layout, cases, outcome, complete, manifest, t0)
+        if complete and recordings and (outcome.executed or not layout.study_rrd.exists()):
+            outcome.notes.append(write_study_overview(study, layout, cases, outcome.table))
+    return outcome
+
+
+def _finish(study: Study, layout: StudyLayout, cases: list[RunCase], outcome: StudyOutcome, complete: bool,
+            manifest: dict[str, Any], t0: float) -> None:
+    """Rebuild runs.parquet from the records (whatever happened) and close the manifest."""
+    records = store.trusted_records(layout, [rc.run_id for rc in cases])
+    base = {f.key: f.base for f in study.factors}
+    for rc in cases:
+        for key in rc.case.values:
+            base.setdefault(key, get_value(study.pump, key))
+    outcome.table = store.runs_table(cases, records, base)
+    store.write_table(layout.runs_parquet, outcome.table)
+    if complete:
+        outcome.pruned = store.prune(layout, {rc.run_id for rc in cases})
+    outcome.wall_s = time.perf_counter() - t0
+    counts = outcome.table["status"].value_counts().to_dict() if len(outcome.table) else {}
+    store.write_manifest(layout, {
+        **manifest, "complete": complete and len(outcome.table) == len(cases), "finished_at": _now(),
+        "timings": {"wall_s": outcome.wall_s, "runs_executed": outcome.executed, "runs_skipped": outcome.skipped,
+                    "run_wall_time_sum_s": float(outcome.table["wall_time_s"].sum()) if len(outcome.table) else 0.0},
+        "runs": {"total": len(cases), "stored": len(outcome.table), "by_status": counts,
+                 "duplicates_dropped": outcome.duplicates},
+    })
+
+
+def _design_table(all_cases: list[RunCase]) -> pd.DataFrame:
+    keys = list(dict.fromkeys(k for rc in all_cases for k in rc.case.values))
+    rows = [{"case_index": rc.case.index, "run_id": rc.run_id, "label": rc.case.label,
+             **{k: rc.case.values.get(k, float("nan")) for k in keys}} for rc in all_cases]
+    return pd.DataFrame(rows, columns=["case_index", "run_id", "label", *keys])
+
+
+# ------------------------------------------------------------------------------ manifest
+
+
+def _now() -> str:
+    return datetime.now(timezone.utc).isoformat(timespec="seconds")
+
+
+def _git_commit() -> dict[str, Any]:
+    repo = Path(__file__).resolve().parents[1]
+    try:
+        head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=repo, capture_output=True, text=True,
+                              timeout=10, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=repo,
+                               capture_output=True, text=True, timeout=10, check=True).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return {"commit": None, "dirty": None}
+    return {"commit": head, "dirty": bool(dirty)}
+
+
+def _versions() -> dict[str, str | None]:
+    out: dict[str, str | None] = {"python": platform.python_version(), "model": MODEL_VERSION}
+    for dist in ("vdop-doe", "numpy", "scipy", "pandas", "pyarrow", "joblib", "SALib", "rerun-sdk"):
+        try:
+            out[dist] = metadata.version(dist)
+        except metadata.PackageNotFoundError:
+            out[dist] = None
+    return out
+
+
+def _manifest(study: Study, layout: StudyLayout, started_at: str, argv: list[str] | None, backend: str,
+              jobs: int) -> dict[str, Any]:
+    hashes = {"study_file": file_digest(study.source), "pump_file": file_digest(study.pump_path)}
+    hashes.update({k: v for k, v in study.hash_context().items() if k == "measured_sha256" and v})
+    profile_hash = study.hash_context()["scenario"]["profile"].get("file_sha256")
+    if profile_hash:
+        hashes["profile_file"] = profile_hash
+    return {
+        "study": study.resolved(), "seed": study.seed, "hashes": hashes, "versions": _versions(),
+        "git": _git_commit(), "started_at": started_at, "argv": argv or sys.argv,
+        "execution": {"backend": backend, "jobs": jobs, "host": platform.node()},
+        "layout": {"runs": "runs.parquet", "design": "design.parquet", "timeseries": "timeseries/",
+                   "records": "records/", "recordings": "recordings/", "study_recording": "study.rrd"},
+    }
+
+
+# ----------------------------------------------------------------------------- recording
+
+
+def write_study_overview(study: Study, layout: StudyLayout, cases: list[RunCase], table: pd.DataFrame) -> str:
+    """study.rrd from the stored time series, streamed one run at a time; returns a note."""
+    recording = _recording()
+    if recording is None:
+        return "pipeline.recording is not available; no study.rrd written"
+    colour = {rc.run_id: rc.case.colour_key for rc in cases}
+    ok = table[table["status"] == "ok"]
+    factor_keys = [f.key for f in study.factors]
+
+    def runs() -> Iterable[Any]:
+        for run_id, label in zip(ok["run_id"], ok["label"]):
+            frame = pd.read_parquet(layout.timeseries_path(run_id))
+            yield recording.RunSeries(run_id=run_id, label=label, timeseries=frame,
+                                      colour_key=colour.get(run_id, 0.5))
+
+    summary = recording.write_study_recording(
+        layout.study_rrd, study_name=study.name, runs=runs(), run_table=table,
+        properties={"design": study.design, "seed": study.seed, "factors": ", ".join(factor_keys),
+                    "pump": study.pump_path.name})
+    return summary.note

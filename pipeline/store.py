@@ -1,0 +1,340 @@
+"""Results layout on disk (model-spec §7), atomic writes, per-run records and the manifest.
+
+``results/<study>/``::
+
+    runs.parquet          one row per run of the current design, rebuilt from records/
+    design.parquet        the full design matrix in design order (duplicates kept; SALib order)
+    manifest.json         resolved study, file hashes, versions, git commit, seed, timings
+    records/<run_id>.json per-run status, message, metrics: the source of truth for resume
+    timeseries/<run_id>.parquet   long time series, ``run_id`` column, units in field metadata
+    recordings/<run_id>.rrd       optional per-run Rerun recordings; study.rrd the overview
+
+Every file is written to a dot-prefixed temporary name in its folder and moved into place with
+``os.replace``, so a process killed at any moment leaves either the old file, the new file, or a
+temporary that readers ignore (pyarrow datasets skip names starting with ``.``) and the next run
+deletes.  A run counts as done only when its record exists, and a successful record is written
+after its time series, so nothing half-written is ever trusted.
+"""
+from __future__ import annotations
+
+import contextlib
+import fcntl
+import json
+import math
+import os
+import re
+import uuid
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable, Iterable, Iterator, Mapping
+
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+__all__ = ["PathError", "LockError", "StudyLayout", "results_root", "study_layout", "atomic_write",
+           "write_timeseries", "write_record", "read_record", "trusted_records", "runs_table",
+           "write_table", "write_manifest", "read_manifest", "clean_temporaries", "prune", "study_lock",
+           "read_runs", "METRIC_COLUMNS", "RESULTS_DIR"]
+
+RESULTS_DIR = "results"
+_SAFE_COMPONENT = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,99}$")
+_TMP_MARK = ".tmp-"
+
+# spec §7 per-run metrics, in table order; int and bool columns get nullable dtypes so that a
+# failed run's missing value stays missing (never 0 or False)
+METRIC_COLUMNS = (
+    "cracking_speed_rpm", "onset_speed_rpm", "regulated_pressure_pa", "max_gallery_pressure_pa",
+    "min_gallery_pressure_pa", "min_eccentricity_pu", "max_valve_opening_pu", "ripple_pa", "oscillating",
+    "overshoot_pa", "cycle_energy_j", "fixed_pump_energy_j", "energy_saved_j", "rmse_pa", "max_error_pa",
+    "solver_steps", "solver_nfev", "wall_time_s",
+)
+_BOOL_METRICS = ("oscillating",)
+_INT_METRICS = ("solver_steps", "solver_nfev")
+
+
+class PathError(ValueError):
+    """An output path would leave the results folder, or is not a folder."""
+
+
+class LockError(RuntimeError):
+    """Another invocation is writing the same study folder."""
+
+
+# ------------------------------------------------------------------------------- layout
+
+
+def results_root(out: str | Path | None = None, cwd: str | Path | None = None) -> Path:
+    """The results root: ``results/`` under ``cwd`` or ``--out``.
+
+    A relative ``--out`` must stay inside ``cwd`` after resolving ``..`` and links; an absolute
+    one is an explicit choice and is used as given.  An existing non-folder is refused.
+    """
+    base = Path(cwd or os.getcwd()).resolve()
+    if out is None:
+        root = base / RESULTS_DIR
+    else:
+        given = Path(out).expanduser()
+        root = given.resolve() if given.is_absolute() else (base / given).resolve()
+        if not given.is_absolute() and not root.is_relative_to(base):
+            raise PathError(f"--out: {str(out)!r} resolves to {root}, outside the current folder {base}; "
+                            "allowed: a folder inside it, or an absolute path")
+    if root.exists() and not root.is_dir():
+        raise PathError(f"--out: {root} exists and is not a folder")
+    return root
+
+
+@dataclass(frozen=True)
+class StudyLayout:
+    """Paths of one study's results folder."""
+
+    root: Path
+
+    @property
+    def name(self) -> str:
+        return self.root.name
+
+    runs_parquet = property(lambda self: self.root / "runs.parquet")
+    design_parquet = property(lambda self: self.root / "design.parquet")
+    manifest = property(lambda self: self.root / "manifest.json")
+    records_dir = property(lambda self: self.root / "records")
+    timeseries_dir = property(lambda self: self.root / "timeseries")
+    recordings_dir = property(lambda self: self.root / "recordings")
+    study_rrd = property(lambda self: self.root / "study.rrd")
+    lock_file = property(lambda self: self.root / ".lock")
+
+    def record_path(self, run_id: str) -> Path:
+        return self.records_dir / f"{run_id}.json"
+
+    def timeseries_path(self, run_id: str) -> Path:
+        return self.timeseries_dir / f"{run_id}.parquet"
+
+    def run_rrd_path(self, run_id: str) -> Path:
+        return self.recordings_dir / f"{run_id}.rrd"
+
+    def make_dirs(self) -> None:
+        for d in (self.records_dir, self.timeseries_dir):
+            d.mkdir(parents=True, exist_ok=True)
+
+
+def study_layout(root: Path, name: str) -> StudyLayout:
+    """``root/name`` after checking that ``name`` is one safe component and stays inside root."""
+    if not _SAFE_COMPONENT.match(name):
+        raise PathError(f"study name {name!r}: allowed: one folder name of letters, digits, '_', '-', '.' "
+                        "starting with a letter or digit")
+    folder = (root / name).resolve()
+    if not folder.is_relative_to(root.resolve()) or folder == root.resolve():
+        raise PathError(f"study name {name!r}: results folder {folder} is outside {root}")
+    return StudyLayout(folder)
+
+
+def layout_of(folder: str | Path) -> StudyLayout:
+    """Layout of an existing study folder given on the command line (``show``, ``view``)."""
+    folder = Path(folder).resolve()
+    if not (folder / "runs.parquet").is_file():
+        raise PathError(f"{folder}: no runs.parquet; allowed: a study results folder such as results/springs")
+    return StudyLayout(folder)
+
+
+# -------------------------------------------------------------------------- atomic writes
+
+
+def atomic_write(path: Path, write: Callable[[Path], None]) -> Path:
+    """Call ``write(tmp)`` on a dot-prefixed temporary beside ``path``, fsync, then os.replace."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}{_TMP_MARK}{os.getpid()}-{uuid.uuid4().hex[:8]}")
+    try:
+        write(tmp)
+        with open(tmp, "rb") as fh:
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+    return path
+
+
+def _write_text(path: Path, text: str) -> Path:
+    return atomic_write(path, lambda tmp: tmp.write_text(text, encoding="utf-8"))
+
+
+def write_timeseries(path: Path, run_id: str, frame: pd.DataFrame, units: Mapping[str, str]) -> int:
+    """One run's time series with a leading ``run_id`` column and units in field metadata."""
+    columns = {"run_id": pa.array([run_id] * len(frame), type=pa.string())}
+    fields = [pa.field("run_id", pa.string())]
+    for name in frame.columns:
+        columns[name] = pa.array(frame[name].to_numpy(dtype=float), type=pa.float64())
+        unit = units.get(name)
+        fields.append(pa.field(name, pa.float64(), metadata={"unit": unit} if unit else None))
+    table = pa.Table.from_arrays(list(columns.values()), schema=pa.schema(fields))
+    atomic_write(path, lambda tmp: pq.write_table(table, tmp))
+    return table.num_rows
+
+
+def _jsonable(value: Any) -> Any:
+    if isinstance(value, Mapping):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    if isinstance(value, (int, np.integer)):
+        return int(value)
+    if isinstance(value, (float, np.floating)):
+        return float(value) if math.isfinite(value) else None    # NaN -> null, read back as NaN
+    if value is None or isinstance(value, str):
+        return value
+    if isinstance(value, Path):
+        return str(value)
+    raise TypeError(f"cannot store {type(value).__name__} in a record")
+
+
+def write_record(path: Path, record: Mapping[str, Any]) -> Path:
+    """The per-run record (JSON); written last, it marks the run as done."""
+    return _write_text(path, json.dumps(_jsonable(record), indent=1, allow_nan=False) + "\n")
+
+
+def read_record(path: Path) -> dict[str, Any] | None:
+    """A record, or None when missing or unreadable (then the run is simply run again)."""
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+        return None
+
+
+def trusted_records(layout: StudyLayout, run_ids: Iterable[str]) -> dict[str, dict[str, Any]]:
+    """Records that can be trusted: readable, for this run id, and with their time series complete."""
+    out = {}
+    for run_id in run_ids:
+        record = read_record(layout.record_path(run_id))
+        if record is None or record.get("run_id") != run_id:
+            continue
+        if record.get("status") == "ok":
+            ts = layout.timeseries_path(run_id)
+            try:
+                rows = pq.ParquetFile(ts).metadata.num_rows
+            except (OSError, pa.ArrowException):
+                continue
+            if rows != record.get("timeseries_rows"):
+                continue
+        out[run_id] = record
+    return out
+
+
+# ------------------------------------------------------------------------------ run table
+
+
+def runs_table(run_cases, records: Mapping[str, Mapping[str, Any]], base_values: Mapping[str, float]) -> pd.DataFrame:
+    """One row per run with a record, in design order: ids, labels, factor values, status, metrics.
+
+    ``run_cases`` are the study's resolved cases; factor columns are the union of their keys
+    (a case that does not set a key runs at the base value).
+    """
+    keys = list(dict.fromkeys(k for rc in run_cases for k in rc.case.values))
+    has_tags = any(rc.case.tags for rc in run_cases)
+    extra_metrics = sorted({m for r in records.values() for m in (r.get("metrics") or {})} - set(METRIC_COLUMNS))
+    metric_names = list(METRIC_COLUMNS) + extra_metrics
+    rows = []
+    for rc in run_cases:
+        record = records.get(rc.run_id)
+        if record is None:
+            continue
+        row: dict[str, Any] = {"run_id": rc.run_id, "case_index": rc.case.index, "label": rc.case.label}
+        if has_tags:
+            row["varied"] = rc.case.tags.get("varied")
+            row["level"] = rc.case.tags.get("level")
+        for k in keys:
+            row[k] = rc.case.values.get(k, base_values.get(k, math.nan))
+        row["status"] = record["status"]
+        row["message"] = record.get("message", "")
+        metrics = record.get("metrics") or {}
+        for m in metric_names:
+            row[m] = metrics.get(m)
+        rows.append(row)
+    columns = ["run_id", "case_index", "label"] + (["varied", "level"] if has_tags else []) + keys + \
+        ["status", "message"] + metric_names
+    table = pd.DataFrame(rows, columns=columns)
+    return _typed(table, keys, metric_names, has_tags)
+
+
+def _typed(table: pd.DataFrame, keys: list[str], metric_names: list[str], has_tags: bool) -> pd.DataFrame:
+    out = table.copy()
+    for col in ["run_id", "label", "status", "message"] + (["varied"] if has_tags else []):
+        out[col] = out[col].astype("string")
+    out["case_index"] = out["case_index"].astype("int64")
+    for col in keys + (["level"] if has_tags else []):
+        out[col] = out[col].astype("float64")
+    for col in metric_names:
+        if col in _BOOL_METRICS:
+            out[col] = out[col].astype("boolean")
+        elif col in _INT_METRICS:
+            out[col] = pd.array([None if v is None or (isinstance(v, float) and math.isnan(v)) else int(v)
+                                 for v in out[col]], dtype="Int64")
+        else:
+            out[col] = pd.to_numeric(out[col]).astype("float64")   # None (NaN stored as null) -> NaN
+    return out.reset_index(drop=True)
+
+
+def write_table(path: Path, table: pd.DataFrame) -> Path:
+    return atomic_write(path, lambda tmp: table.to_parquet(tmp, index=False))
+
+
+def read_runs(folder: str | Path) -> pd.DataFrame:
+    return pd.read_parquet(layout_of(folder).runs_parquet)
+
+
+# -------------------------------------------------------------------------------- manifest
+
+
+def write_manifest(layout: StudyLayout, manifest: Mapping[str, Any]) -> Path:
+    return _write_text(layout.manifest, json.dumps(_jsonable(manifest), indent=2, allow_nan=False) + "\n")
+
+
+def read_manifest(layout: StudyLayout) -> dict[str, Any] | None:
+    return read_record(layout.manifest)
+
+
+# ---------------------------------------------------------------------------- housekeeping
+
+
+def clean_temporaries(layout: StudyLayout) -> int:
+    """Delete temporaries left by a killed process (call while holding the study lock)."""
+    n = 0
+    for folder in (layout.root, layout.records_dir, layout.timeseries_dir, layout.recordings_dir):
+        if folder.is_dir():
+            for tmp in folder.glob(f".*{_TMP_MARK}*"):
+                tmp.unlink(missing_ok=True)
+                n += 1
+    return n
+
+
+def prune(layout: StudyLayout, keep: set[str]) -> int:
+    """Delete per-run files whose run id is not in ``keep`` (runs no longer in the design)."""
+    removed = set()
+    for folder, suffix in ((layout.records_dir, ".json"), (layout.timeseries_dir, ".parquet"),
+                           (layout.recordings_dir, ".rrd")):
+        if not folder.is_dir():
+            continue
+        for path in folder.glob(f"*{suffix}"):
+            if path.name.startswith(".") or path.stem in keep:
+                continue
+            path.unlink(missing_ok=True)
+            removed.add(path.stem)
+    return len(removed)
+
+
+@contextlib.contextmanager
+def study_lock(layout: StudyLayout) -> Iterator[None]:
+    """Exclusive lock on a study folder; released by the OS even after kill -9."""
+    layout.root.mkdir(parents=True, exist_ok=True)
+    with open(layout.lock_file, "a+") as fh:
+        try:
+            fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise LockError(f"{layout.root}: another vdop-doe run is writing this study; wait for it "
+                            "or stop it") from None
+        try:
+            yield
+        finally:
+            fcntl.flock(fh.fileno(), fcntl.LOCK_UN)

@@ -1,0 +1,467 @@
+"""Study files (YAML) -> :class:`Study`, validated as a whole before any run.
+
+A study names a pump file, a scenario, factors, a design, a seed and execution options::
+
+    name: springs
+    pump: pumps/reference.yaml          # relative to this file's folder
+    scenario:
+      profile: {kind: ramp, start_rpm: 0, end_rpm: 3000, duration_s: 50}
+      output_rate_hz: 10
+    factors:
+      spool.spring_rate: {scale: [0.5, 1, 1.5, 2]}   # or values: [...], or range: [lo, hi]
+    design: one_at_a_time               # or {name: latin_hypercube, samples: 200}
+    seed: 1
+    jobs: 2
+
+Every problem raises one :class:`StudyError` naming the file, the key and what is allowed.
+"""
+from __future__ import annotations
+
+import difflib
+import math
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping
+
+import pandas as pd
+import yaml
+
+from model.params import ParameterError, Pump, get_value, load_pump, load_yaml, numeric_keys, to_dict, \
+    with_overrides
+from model.profiles import ProfileError, profile_from_dict
+
+from . import designs
+from .designs import Case, DesignError, Factor, RunCase
+
+__all__ = ["StudyError", "Study", "load_study", "parse_overrides", "STUDY_KEYS", "SAFE_NAME"]
+
+STUDY_KEYS = ("name", "description", "pump", "scenario", "factors", "design", "seed", "jobs", "solver",
+              "solver_options", "timeout_s", "measured", "rrd_per_run")
+_REQUIRED = ("name", "pump", "scenario", "design")
+SCENARIO_KEYS = ("profile", "output_rate_hz")
+FACTOR_KINDS = ("scale", "values", "range")
+SAFE_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,99}$")
+DEFAULT_SOLVER = "reference"
+MEASURED_COLUMNS = {"gallery_pressure_pa": 1.0, "gallery_pressure_bar": 1.0e5}   # -> Pa
+
+
+class StudyError(ValueError):
+    """A study file is invalid: one line naming the file, the key and what is allowed."""
+
+    def __init__(self, source: str | Path, key: str, message: str):
+        self.source, self.key, self.detail = str(source), key, message
+        super().__init__(f"{source}: {key}: {message}")
+
+
+@dataclass(frozen=True)
+class Study:
+    """A validated study; paths are absolute, levels absolute values of the parameters."""
+
+    name: str
+    source: Path
+    pump_path: Path
+    pump: Pump
+    scenario: dict[str, Any]              # as in the file: {"profile": {...}, "output_rate_hz": ...}
+    profile: Any
+    output_rate_hz: float
+    factors: list[Factor]
+    design: str
+    design_options: dict[str, Any]
+    seed: int
+    jobs: int
+    solver: str
+    solver_options: dict[str, Any]
+    timeout_s: float | None
+    measured_path: Path | None
+    measured: pd.DataFrame | None
+    rrd_per_run: bool | None
+    description: str = ""
+    raw: dict[str, Any] = field(default_factory=dict)
+
+    def cases(self) -> list[Case]:
+        """Design rows in design order (duplicates kept, e.g. for SALib analysis)."""
+        return designs.expand(self.design, self.design_options, self.factors, self.seed)
+
+    def hash_context(self) -> dict[str, Any]:
+        """Everything besides the pump that a run's result depends on."""
+        profile = dict(self.scenario["profile"])
+        if profile.get("kind") == "table" and "path" in profile:
+            path = _resolve(self.source, profile.pop("path"))
+            profile["file_sha256"] = designs.file_digest(path)   # content, not location, matters
+        return {
+            "scenario": {"profile": profile, "output_rate_hz": self.output_rate_hz},
+            "solver": self.solver,
+            "solver_options": self.solver_options,
+            "measured_sha256": designs.file_digest(self.measured_path) if self.measured_path else None,
+        }
+
+    def run_cases(self) -> list[RunCase]:
+        """Every design row resolved (pump, run id), in design order; duplicates share a run id."""
+        return designs.resolve_cases(self.cases(), self.pump, self.hash_context())
+
+    def resolved(self) -> dict[str, Any]:
+        """The resolved study (absolute paths and levels), for the manifest."""
+        out = {
+            "name": self.name, "description": self.description, "source": str(self.source),
+            "pump": str(self.pump_path), "pump_parameters": to_dict(self.pump),
+            "scenario": self.scenario, "design": {"name": self.design, **self.design_options},
+            "factors": {f.key: {"kind": f.kind, "base": f.base, "levels": list(f.levels),
+                                "scales": list(f.scales) if f.scales is not None else None,
+                                "range": list(f.bounds) if f.bounds else None} for f in self.factors},
+            "seed": self.seed, "jobs": self.jobs, "solver": self.solver,
+            "solver_options": self.solver_options, "timeout_s": self.timeout_s,
+            "measured": str(self.measured_path) if self.measured_path else None,
+        }
+        if designs.DESIGNS[self.design].factor_kind == "range":
+            out["salib_problem"] = designs.salib_problem(self.factors)
+        return out
+
+
+# ----------------------------------------------------------------------------- overrides
+
+
+def parse_overrides(items: list[str], source: str = "--set") -> dict[str, Any]:
+    """``["scenario.output_rate_hz=5", "name=quick"]`` -> dict; values read as YAML (safely)."""
+    out = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        if not sep or not key.strip():
+            raise StudyError(source, item, "expected KEY=VALUE, e.g. scenario.output_rate_hz=5")
+        try:
+            out[key.strip()] = yaml.load(text, Loader=_loader())  # noqa: S506 - safe loader subclass
+        except yaml.YAMLError as err:
+            raise StudyError(source, key, f"value {text!r} is not valid YAML: {_yaml_problem(err)}") from None
+    return out
+
+
+def _loader():
+    from model.params import _SafeFloatLoader   # the same safe loader as load_yaml
+    return _SafeFloatLoader
+
+
+def _apply_override(data: dict[str, Any], dotted: str, value: Any) -> None:
+    """Set a dotted key; a segment may itself hold dots (``factors.spool.spring_rate.scale``)."""
+    parts, node, path = dotted.split("."), data, []
+    while parts:
+        for n in range(len(parts), 0, -1):
+            key = ".".join(parts[:n])
+            if key in node:
+                break
+        else:   # a new key; under factors it is a dotted parameter key (section.name)
+            n = min(2, len(parts)) if path == ["factors"] else 1
+            key = ".".join(parts[:n])
+        parts, path = parts[n:], path + [key]
+        if not parts:
+            node[key] = value
+            return
+        child = node.get(key)
+        if not isinstance(child, dict):
+            child = node[key] = {}
+        node = child
+
+
+# ------------------------------------------------------------------------------- loading
+
+
+def _yaml_problem(err: yaml.YAMLError) -> str:
+    mark = getattr(err, "problem_mark", None)
+    problem = getattr(err, "problem", None) or str(err).splitlines()[0]
+    where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
+    return f"{problem}{where}"
+
+
+def _resolve(source: Path, relative: str | Path) -> Path:
+    path = Path(relative).expanduser()
+    return (path if path.is_absolute() else source.parent / path).resolve()
+
+
+def _did_you_mean(word: str, options) -> str:
+    close = difflib.get_close_matches(str(word), list(options), n=1, cutoff=0.6)
+    return f" (did you mean {close[0]!r}?)" if close else ""
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def load_study(path: str | Path, overrides: Mapping[str, Any] | None = None) -> Study:
+    """Read and validate a whole study file; raises :class:`StudyError` on the first problem."""
+    source = Path(path)
+    if not source.is_file():
+        raise StudyError(source, "<file>", "no such study file")
+    try:
+        data = load_yaml(source)
+    except yaml.YAMLError as err:
+        raise StudyError(source, "<yaml>", f"malformed YAML: {_yaml_problem(err)}") from None
+    except (OSError, UnicodeDecodeError) as err:
+        raise StudyError(source, "<file>", f"cannot read: {err}") from None
+    if not isinstance(data, dict):
+        raise StudyError(source, "<top level>", f"expected a mapping of study keys ({', '.join(_REQUIRED)}, ...), "
+                                                f"got {type(data).__name__}")
+    for key, value in (overrides or {}).items():
+        _apply_override(data, key, value)
+    return _Loader(source.resolve(), data).study()
+
+
+class _Loader:
+    """Validates one study mapping section by section."""
+
+    def __init__(self, source: Path, data: dict[str, Any]):
+        self.source, self.data = source, data
+
+    def error(self, key: str, message: str) -> StudyError:
+        return StudyError(self.source, key, message)
+
+    def study(self) -> Study:
+        for key in self.data:
+            if key not in STUDY_KEYS:
+                raise self.error(str(key), "unknown study key; allowed: " + ", ".join(STUDY_KEYS)
+                                 + _did_you_mean(key, STUDY_KEYS))
+        for key in _REQUIRED:
+            if key not in self.data:
+                raise self.error(key, "missing (required keys: " + ", ".join(_REQUIRED) + ")")
+        name = self._name()
+        pump_path, pump = self._pump()
+        profile, output_rate_hz, scenario = self._scenario()
+        design, raw_options = self._design_spec()
+        factors = self._factors(pump)
+        if designs.DESIGNS.get(design) is not None and designs.DESIGNS[design].factor_kind == "none":
+            raw_options = self._cases_option(design, raw_options, pump)
+        try:
+            options = designs.check_design(design, raw_options, factors)
+        except DesignError as err:
+            raise self.error(err.key, err.detail) from None
+        measured_path, measured = self._measured()
+        study = Study(
+            name=name, source=self.source, pump_path=pump_path, pump=pump, scenario=scenario,
+            profile=profile, output_rate_hz=output_rate_hz, factors=factors, design=design,
+            design_options=options, seed=self._int("seed", 0, lo=0), jobs=self._jobs(),
+            solver=self._solver(), solver_options=self._solver_options(), timeout_s=self._timeout(),
+            measured_path=measured_path, measured=measured, rrd_per_run=self._optional_bool("rrd_per_run"),
+            description=str(self.data.get("description", "")), raw=self.data,
+        )
+        self._check_runs(study)
+        return study
+
+    # -- sections ---------------------------------------------------------------------------
+
+    def _name(self) -> str:
+        name = self.data["name"]
+        if not isinstance(name, str) or not SAFE_NAME.match(name):
+            raise self.error("name", f"got {name!r}; allowed: one folder name of letters, digits, '_', '-', '.' "
+                                     "(starting with a letter or digit, no '/'), used as results/<name>")
+        return name
+
+    def _pump(self) -> tuple[Path, Pump]:
+        value = self.data["pump"]
+        if not isinstance(value, str) or not value:
+            raise self.error("pump", f"got {value!r}; allowed: a pump file path relative to "
+                                     f"{self.source.parent} (e.g. pumps/reference.yaml)")
+        path = _resolve(self.source, value)
+        if not path.is_file():
+            raise self.error("pump", f"{value!r} -> {path} does not exist (paths are relative to the study file's folder)")
+        try:
+            return path, load_pump(path)
+        except ParameterError as err:
+            raise self.error("pump", str(err)) from None
+
+    def _scenario(self):
+        scenario = self.data["scenario"]
+        if not isinstance(scenario, dict):
+            raise self.error("scenario", f"got {scenario!r}; allowed: a mapping with {', '.join(SCENARIO_KEYS)}")
+        for key in scenario:
+            if key not in SCENARIO_KEYS:
+                raise self.error(f"scenario.{key}", "unknown key; allowed: " + ", ".join(SCENARIO_KEYS)
+                                 + _did_you_mean(key, SCENARIO_KEYS))
+        if "profile" not in scenario:
+            raise self.error("scenario.profile", "missing; e.g. {kind: ramp, start_rpm: 0, end_rpm: 3000, duration_s: 50}")
+        try:
+            profile = profile_from_dict(scenario["profile"], base_dir=self.source.parent)
+        except ProfileError as err:
+            raise self.error("scenario", str(err)) from None
+        rate = scenario.get("output_rate_hz", 10.0)
+        if not _is_number(rate) or rate <= 0:
+            raise self.error("scenario.output_rate_hz", f"got {rate!r}; allowed: a number > 0 [Hz]")
+        return profile, float(rate), {"profile": dict(scenario["profile"]), "output_rate_hz": float(rate)}
+
+    def _design_spec(self) -> tuple[str, dict[str, Any]]:
+        spec = self.data["design"]
+        if isinstance(spec, str):
+            return spec, {}
+        if isinstance(spec, dict) and isinstance(spec.get("name"), str):
+            return spec["name"], {k: v for k, v in spec.items() if k != "name"}
+        raise self.error("design", f"got {spec!r}; allowed: a design name ({', '.join(designs.DESIGNS)}) "
+                                   "or a mapping {name: <design>, <option>: <value>}")
+
+    def _factors(self, pump: Pump) -> list[Factor]:
+        raw = self.data.get("factors", {})
+        if raw is None:
+            raw = {}
+        if not isinstance(raw, dict):
+            raise self.error("factors", f"got {raw!r}; allowed: a mapping {{parameter.key: {{scale|values|range: [...]}}}}")
+        allowed = numeric_keys(pump)
+        return [self._factor(str(key), spec, pump, allowed) for key, spec in raw.items()]
+
+    def _factor(self, key: str, spec: Any, pump: Pump, allowed: list[str]) -> Factor:
+        where = f"factors.{key}"
+        if key not in allowed:
+            raise self.error(where, "unknown parameter key; allowed: a numeric pump parameter such as "
+                                    "spool.spring_rate" + _did_you_mean(key, allowed))
+        if not isinstance(spec, dict) or len([k for k in spec if k in FACTOR_KINDS]) != 1 or len(spec) != 1:
+            raise self.error(where, f"got {spec!r}; allowed: exactly one of scale: [multipliers], "
+                                    "values: [numbers], range: [lo, hi]")
+        kind, levels = next(iter(spec.items()))
+        if not isinstance(levels, list) or not levels:
+            raise self.error(f"{where}.{kind}", f"got {levels!r}; allowed: a non-empty list of numbers")
+        for i, v in enumerate(levels):
+            if not _is_number(v):
+                raise self.error(f"{where}.{kind}[{i}]", f"got {v!r}; allowed: a finite number")
+        if len(set(levels)) != len(levels):
+            raise self.error(f"{where}.{kind}", f"got {levels!r}; allowed: distinct levels")
+        base = get_value(pump, key)
+        if base is None and kind == "scale":
+            raise self.error(f"{where}.scale", f"the base value of {key} is null; give 'values' instead")
+        if kind == "scale":
+            absolute = [float(s) * base for s in levels]
+        elif kind == "values":
+            absolute = [float(v) for v in levels]
+        else:
+            if len(levels) != 2 or not levels[0] < levels[1]:
+                raise self.error(f"{where}.range", f"got {levels!r}; allowed: [lo, hi] with lo < hi")
+            absolute = [float(v) for v in levels]
+        for v in absolute:
+            try:
+                with_overrides(pump, {key: v})
+            except ParameterError as err:
+                raise self.error(f"{where}.{kind}", f"level {v:g} is not a valid {key}: {err.detail}") from None
+        base_value = float(base) if base is not None else math.nan
+        if kind == "range":
+            return Factor(key, base_value, bounds=(absolute[0], absolute[1]))
+        return Factor(key, base_value, levels=tuple(absolute),
+                      scales=tuple(float(s) for s in levels) if kind == "scale" else None)
+
+    def _cases_option(self, design: str, options: dict[str, Any], pump: Pump) -> dict[str, Any]:
+        """``list``/``csv`` designs: read the cases and check their parameter keys."""
+        if design == "csv":
+            if "cases" in options:
+                raise self.error("design.cases", "the csv design reads its cases from path: <file.csv>; "
+                                                 "use design: list for inline cases")
+            if not isinstance(options.get("path"), str):
+                raise self.error("design.path", "missing; the csv design needs path: <file.csv> "
+                                                "(columns: parameter keys, optional label)")
+            path = _resolve(self.source, options["path"])
+            if not path.is_file():
+                raise self.error("design.path", f"{options['path']!r} -> {path} does not exist")
+            try:
+                frame = pd.read_csv(path, comment="#")
+            except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as err:
+                raise self.error("design.path", f"{path}: not a readable CSV: {err}") from None
+            options = {**options, "path": str(path), "cases": frame.to_dict(orient="records")}
+        rows = options.get("cases")
+        allowed = numeric_keys(pump)
+        for i, row in enumerate(rows if isinstance(rows, list) else []):
+            for key in row if isinstance(row, dict) else ():
+                if key != "label" and key not in allowed:
+                    raise self.error(f"design.cases[{i}].{key}", "unknown parameter key; allowed: a numeric "
+                                     "pump parameter or 'label'" + _did_you_mean(key, allowed))
+        return options
+
+    def _measured(self) -> tuple[Path | None, pd.DataFrame | None]:
+        value = self.data.get("measured")
+        if value is None:
+            return None, None
+        if not isinstance(value, str):
+            raise self.error("measured", f"got {value!r}; allowed: a CSV path with columns time_s and "
+                                         "gallery_pressure_pa (or gallery_pressure_bar)")
+        path = _resolve(self.source, value)
+        if not path.is_file():
+            raise self.error("measured", f"{value!r} -> {path} does not exist")
+        try:
+            frame = pd.read_csv(path, comment="#")
+        except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as err:
+            raise self.error("measured", f"{path}: not a readable CSV: {err}") from None
+        column = next((c for c in MEASURED_COLUMNS if c in frame.columns), None)
+        if "time_s" not in frame.columns or column is None:
+            raise self.error("measured", f"{path}: needs columns time_s and one of {', '.join(MEASURED_COLUMNS)}; "
+                                         f"has {list(frame.columns)}")
+        out = pd.DataFrame({"time_s": pd.to_numeric(frame["time_s"], errors="coerce"),
+                            "gallery_pressure_pa": pd.to_numeric(frame[column], errors="coerce")
+                            * MEASURED_COLUMNS[column]})
+        if out.isna().any().any() or len(out) < 2:
+            raise self.error("measured", f"{path}: time_s and {column} must be >= 2 rows of numbers")
+        return path, out
+
+    # -- scalars ----------------------------------------------------------------------------
+
+    def _int(self, key: str, default: int, lo: int) -> int:
+        value = self.data.get(key, default)
+        if isinstance(value, bool) or not isinstance(value, int) or value < lo:
+            raise self.error(key, f"got {value!r}; allowed: an integer >= {lo}")
+        return value
+
+    def _jobs(self) -> int:
+        value = self.data.get("jobs", 1)
+        if isinstance(value, bool) or not isinstance(value, int) or not (value >= 1 or value == -1):
+            raise self.error("jobs", f"got {value!r}; allowed: an integer >= 1, or -1 for all cores")
+        return value
+
+    def _solver(self) -> str:
+        value = self.data.get("solver", DEFAULT_SOLVER)
+        known = _known_solvers()
+        if not isinstance(value, str) or (known and value not in known):
+            allowed = ", ".join(known) if known else "a solver name such as 'reference'"
+            raise self.error("solver", f"got {value!r}; allowed: {allowed}" + _did_you_mean(value, known or ()))
+        return value
+
+    def _solver_options(self) -> dict[str, Any]:
+        value = self.data.get("solver_options", {}) or {}
+        if not isinstance(value, dict):
+            raise self.error("solver_options", f"got {value!r}; allowed: a mapping of solver options")
+        allowed = _solver_option_names()
+        for key, v in value.items():
+            if key not in allowed:
+                raise self.error(f"solver_options.{key}", "unknown option; allowed: " + ", ".join(allowed)
+                                 + " (the per-run wall-time limit is timeout_s)" + _did_you_mean(key, allowed))
+            if key != "method" and not _is_number(v):
+                raise self.error(f"solver_options.{key}", f"got {v!r}; allowed: a finite number")
+        return dict(value)
+
+    def _timeout(self) -> float | None:
+        value = self.data.get("timeout_s")
+        if value is None:
+            return None
+        if not _is_number(value) or value <= 0:
+            raise self.error("timeout_s", f"got {value!r}; allowed: a number > 0 [s] (per-run wall-time limit) or null")
+        return float(value)
+
+    def _optional_bool(self, key: str) -> bool | None:
+        value = self.data.get(key)
+        if value is not None and not isinstance(value, bool):
+            raise self.error(key, f"got {value!r}; allowed: true, false or null")
+        return value
+
+    def _check_runs(self, study: Study) -> None:
+        try:
+            n = len(study.cases())
+        except (ValueError, ArithmeticError) as err:   # e.g. SALib rejecting an option combination
+            raise self.error("design", f"cannot expand {study.design!r}: {err}") from None
+        if n == 0:
+            raise self.error("design", "expands to no runs")
+
+
+def _solver_option_names() -> tuple[str, ...]:
+    import dataclasses
+
+    from model.simulate import SolverOptions
+    return tuple(f.name for f in dataclasses.fields(SolverOptions) if f.name != "wall_time_limit_s")
+
+
+def _known_solvers() -> tuple[str, ...]:
+    """Solver names the model registers, if it exposes a registry (else any name is passed on)."""
+    try:
+        from model import simulate as sim
+    except ImportError:
+        return ()
+    registry = getattr(sim, "SOLVERS", None)
+    return tuple(registry) if registry else ()

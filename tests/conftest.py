@@ -1,0 +1,90 @@
+"""Fixtures of the DOE pipeline tests: small study files in a temporary folder, the CLI as a
+subprocess.  Helpers are reached through the ``doe`` fixture (tests/unit and tests/integration
+have their own conftest modules, so nothing is imported from here by name).
+"""
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+import pytest
+import yaml
+
+REPO = Path(__file__).resolve().parents[1]
+CONFIGS = REPO / "configs"
+
+
+class DoeHelpers:
+    """Small studies and CLI helpers bound to one test's tmp_path."""
+
+    repo = REPO
+    configs = CONFIGS
+    pump_file = CONFIGS / "pumps" / "reference.yaml"
+    # a short ramp through the regulation onset (~1870 rpm on the reference pump): ~0.1 s per run
+    short_ramp = {"kind": "ramp", "start_rpm": 1000, "end_rpm": 3000, "duration_s": 10}
+    # four speed steps: ~0.3 s per run, slow enough to stop a study between runs
+    steps = {"kind": "steps", "times_s": [0, 1, 2, 3], "speeds_rpm": [1500, 2500, 1500, 2500], "duration_s": 4}
+    # the only columns of runs.parquet that differ between identical runs
+    timing_columns = ("wall_time_s",)
+
+    def __init__(self, tmp_path: Path):
+        self.tmp_path = tmp_path
+
+    def study_dict(self, **overrides: Any) -> dict[str, Any]:
+        """A valid one-at-a-time study on the reference pump (3 runs), with top-level overrides."""
+        data = {
+            "name": "small",
+            "pump": str(self.pump_file),
+            "scenario": {"profile": dict(self.short_ramp), "output_rate_hz": 10},
+            "factors": {"spool.spring_rate": {"scale": [0.75, 1, 1.25]}},
+            "design": "one_at_a_time",
+            "seed": 1,
+            "jobs": 1,
+        }
+        data.update(overrides)
+        return data
+
+    def write_study(self, filename: str = "study.yaml", text: str | None = None, **overrides: Any) -> Path:
+        path = self.tmp_path / filename
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(text if text is not None else yaml.safe_dump(self.study_dict(**overrides), sort_keys=False))
+        return path
+
+    @staticmethod
+    def cli_env() -> dict[str, str]:
+        env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+        env.pop("DISPLAY", None)
+        env.pop("WAYLAND_DISPLAY", None)
+        return env
+
+    def cli(self, *args: str, rc: int | None = None, cwd: Path | None = None,
+            timeout: float = 120) -> subprocess.CompletedProcess:
+        """``vdop-doe ARGS`` in a fresh interpreter, in tmp_path unless told."""
+        done = subprocess.run([sys.executable, "-m", "pipeline.cli", *map(str, args)], cwd=cwd or self.tmp_path,
+                              capture_output=True, text=True, timeout=timeout, env=self.cli_env())
+        if rc is not None:
+            assert done.returncode == rc, done.stdout + done.stderr
+        return done
+
+    def popen(self, *args: str, cwd: Path | None = None) -> subprocess.Popen:
+        return subprocess.Popen([sys.executable, "-m", "pipeline.cli", *map(str, args)], cwd=cwd or self.tmp_path,
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=self.cli_env())
+
+    def comparable(self, table: pd.DataFrame) -> pd.DataFrame:
+        """runs.parquet without its timing columns."""
+        return table.drop(columns=[c for c in self.timing_columns if c in table.columns])
+
+    @staticmethod
+    def timeseries(folder: Path) -> pd.DataFrame:
+        """The stored time series of a study folder, in a fixed order."""
+        frame = pd.read_parquet(Path(folder) / "timeseries")
+        return frame.sort_values(["run_id", "time_s"], kind="stable").reset_index(drop=True)
+
+
+@pytest.fixture
+def doe(tmp_path) -> DoeHelpers:
+    return DoeHelpers(tmp_path)

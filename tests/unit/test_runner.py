@@ -1,0 +1,131 @@
+"""One run, failure capture, planning and the study loop (pipeline/runner.py).
+
+The expected values are independent: the same case simulated directly with ``model.simulate``,
+the model's own statuses for a wall-time limit too small for any step, and the parameter
+checks' messages for an impossible geometry.
+"""
+from __future__ import annotations
+
+import io
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from model.simulate import Scenario, simulate
+from pipeline import runner, store
+from pipeline.designs import Case, RunCase
+from pipeline.runner import RunTask, execute, plan, run_study
+from pipeline.store import StudyLayout
+from pipeline.study import load_study
+
+
+@pytest.fixture
+def small(doe):
+    return load_study(doe.write_study())
+
+
+def task_for(study, rc, layout, timeout_s=None):
+    return RunTask(rc, Scenario(study.profile, study.output_rate_hz), study.solver, study.solver_options,
+                   timeout_s, None, layout)
+
+
+def test_execute_stores_what_simulate_returns(doe, small):
+    layout = StudyLayout(doe.tmp_path / "out")
+    layout.make_dirs()
+    rc = small.run_cases()[1]
+    out = execute(task_for(small, rc, layout))
+    assert out.status == "ok"
+    direct = simulate(rc.pump, Scenario(small.profile, small.output_rate_hz))
+    stored = pd.read_parquet(layout.timeseries_path(rc.run_id))
+    assert (stored["run_id"] == rc.run_id).all()
+    pd.testing.assert_frame_equal(stored.drop(columns="run_id"), direct.timeseries, check_exact=True)
+    record = store.read_record(layout.record_path(rc.run_id))
+    assert record["metrics"]["onset_speed_rpm"] == direct.metrics["onset_speed_rpm"]
+    assert record["timeseries_rows"] == len(direct.timeseries)
+
+
+def test_timeout_is_a_failed_row_with_nan_metrics_and_no_series(doe, small):
+    layout = StudyLayout(doe.tmp_path / "out")
+    layout.make_dirs()
+    rc = small.run_cases()[0]
+    execute(task_for(small, rc, layout))                       # an earlier, successful attempt
+    assert layout.timeseries_path(rc.run_id).exists()
+    out = execute(task_for(small, rc, layout, timeout_s=1e-9))  # no step fits in 1 ns
+    assert out.status == "timeout" and "wall-time limit" in out.message
+    assert not layout.timeseries_path(rc.run_id).exists()       # never the earlier attempt's series
+    table = store.runs_table([rc], store.trusted_records(layout, [rc.run_id]), {})
+    row = table.iloc[0]
+    assert row["status"] == "timeout"
+    physics = [c for c in store.METRIC_COLUMNS if c not in ("solver_steps", "solver_nfev", "wall_time_s", "oscillating")]
+    assert row[physics].isna().all() and pd.isna(row["oscillating"])
+
+
+def test_invalid_combination_is_a_failed_row(doe, small):
+    layout = StudyLayout(doe.tmp_path / "out")
+    layout.make_dirs()
+    rc = RunCase(Case(0, "too eccentric", {"geometry.max_eccentricity": 0.0045}), "feedfeedfeedfeed", None,
+                 "geometry.max_eccentricity: rotor_radius + max_eccentricity must be < ring_radius")
+    out = execute(task_for(small, rc, layout))
+    assert out.status == runner.STATUS_INVALID and "ring_radius" in out.message
+    assert not layout.timeseries_path(rc.run_id).exists()
+
+
+def test_plan_skips_done_runs_unless_told():
+    rcs = [RunCase(Case(i, str(i), {}), f"id{i}", None) for i in range(4)]
+    records = {"id0": {"status": "ok"}, "id1": {"status": "failed"}, "id2": {"status": "timeout", "timeout_s": 1.0}}
+    ids = lambda todo: [rc.run_id for rc in todo]  # noqa: E731
+    assert ids(plan(rcs, records, timeout_s=1.0)) == ["id3"]
+    assert ids(plan(rcs, records, timeout_s=5.0)) == ["id2", "id3"]       # a longer limit retries a timeout
+    assert ids(plan(rcs, records, rerun_failed=True, timeout_s=1.0)) == ["id1", "id2", "id3"]
+    assert ids(plan(rcs, records, force=True)) == ["id0", "id1", "id2", "id3"]
+
+
+def test_progress_lines_without_a_tty():
+    stream = io.StringIO()
+    meter = runner.Progress("s", total=3, already=1, stream=stream, every_s=0.0)
+    meter.update(runner.RunOutcome("a", "a", "ok", "ok"))
+    meter.update(runner.RunOutcome("b", "b", "timeout", "slow"))
+    lines = stream.getvalue().splitlines()
+    assert lines[0].startswith("s: 2/3 runs, 0 failed") and lines[-1].startswith("s: 3/3 runs, 1 failed")
+    assert "ETA" in lines[0] and "\r" not in stream.getvalue()
+
+
+def test_run_study_then_resume_runs_nothing(doe, small):
+    layout = StudyLayout(doe.tmp_path / "results" / "small")
+    first = run_study(small, layout, recordings=False, progress=None)
+    assert (first.executed, first.skipped, len(first.table)) == (3, 0, 3)
+    again = run_study(small, layout, recordings=False, progress=None)
+    assert (again.executed, again.skipped) == (0, 3)
+    pd.testing.assert_frame_equal(pd.read_parquet(layout.runs_parquet), first.table)
+    manifest = store.read_manifest(layout)
+    assert manifest["complete"] and manifest["seed"] == 1 and manifest["runs"]["by_status"] == {"ok": 3}
+    assert len(manifest["hashes"]["pump_file"]) == 64 and manifest["versions"]["model"]
+
+
+def test_a_programming_error_stops_the_study(doe, small, monkeypatch):
+    layout = StudyLayout(doe.tmp_path / "results" / "small")
+    calls = []
+
+    def broken(pump, scenario, **kwargs):
+        calls.append(1)
+        if len(calls) == 2:
+            raise TypeError("a bug")
+        return simulate(pump, scenario, **kwargs)
+
+    monkeypatch.setattr(runner, "simulate", broken)
+    with pytest.raises(TypeError, match="a bug"):
+        run_study(small, layout, jobs=1, backend="inline", recordings=False, progress=None)
+    table = pd.read_parquet(layout.runs_parquet)              # rebuilt from what finished
+    assert list(table["status"]) == ["ok"] and not store.read_manifest(layout)["complete"]
+
+
+def test_changing_the_study_prunes_runs_no_longer_in_it(doe, small):
+    layout = StudyLayout(doe.tmp_path / "results" / "small")
+    run_study(small, layout, recordings=False, progress=None)
+    fewer = load_study(doe.write_study(factors={"spool.spring_rate": {"scale": [1, 1.25]}}))
+    out = run_study(fewer, layout, recordings=False, progress=None)
+    assert out.pruned == 1 and out.executed == 0 and len(out.table) == 2
+    assert len(list(layout.timeseries_dir.glob("*.parquet"))) == 2
+    assert np.array_equal(np.sort(pd.read_parquet(layout.timeseries_dir)["run_id"].unique()),
+                          np.sort(out.table["run_id"].to_numpy()))

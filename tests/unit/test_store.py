@@ -1,0 +1,179 @@
+"""Results layout, atomic writes, records and the run table (pipeline/store.py).
+
+Expected values are the inputs written (round trips) and the rules of the layout: paths stay
+inside the results root, temporaries are invisible to readers, a record is trusted only with a
+complete time series.
+"""
+from __future__ import annotations
+
+import math
+import os
+
+import numpy as np
+import pandas as pd
+import pyarrow.dataset as ds
+import pytest
+
+from pipeline import store
+from pipeline.designs import Case, RunCase
+from pipeline.store import LockError, PathError, StudyLayout
+
+
+def frame(n=5, scale=1.0):
+    t = np.linspace(0.0, 1.0, n)
+    return pd.DataFrame({"time_s": t, "gallery_pressure_pa": scale * 3e5 * t, "eccentricity_pu": 1 - t / 2})
+
+
+UNITS = {"time_s": "s", "gallery_pressure_pa": "Pa", "eccentricity_pu": "pu"}
+
+
+# --------------------------------------------------------------------------------- paths
+
+
+def test_results_root_defaults_to_results_under_cwd(tmp_path):
+    assert store.results_root(None, cwd=tmp_path) == tmp_path.resolve() / "results"
+    assert store.results_root("out/here", cwd=tmp_path) == tmp_path.resolve() / "out" / "here"
+    elsewhere = tmp_path / "abs"
+    assert store.results_root(str(elsewhere), cwd=tmp_path / "sub") == elsewhere.resolve()
+
+
+@pytest.mark.parametrize("out", ["..", "../sibling", "a/../../b"])
+def test_relative_out_may_not_leave_cwd(tmp_path, out):
+    (tmp_path / "cwd").mkdir()
+    with pytest.raises(PathError, match="outside the current folder"):
+        store.results_root(out, cwd=tmp_path / "cwd")
+
+
+def test_out_that_is_a_file_is_refused(tmp_path):
+    (tmp_path / "f").write_text("x")
+    with pytest.raises(PathError, match="not a folder"):
+        store.results_root("f", cwd=tmp_path)
+
+
+@pytest.mark.parametrize("name", ["..", ".", "a/b", "/etc", "", ".hidden", "a\\b"])
+def test_study_name_must_be_one_safe_component(tmp_path, name):
+    with pytest.raises(PathError):
+        store.study_layout(tmp_path / "results", name)
+
+
+def test_symlinked_study_folder_leaving_the_root_is_refused(tmp_path):
+    root = tmp_path / "results"
+    root.mkdir()
+    (root / "springs").symlink_to(tmp_path)
+    with pytest.raises(PathError, match="outside"):
+        store.study_layout(root, "springs")
+
+
+# ------------------------------------------------------------------------- atomic writes
+
+
+def test_failed_write_leaves_the_old_file_and_no_temporary(tmp_path):
+    target = tmp_path / "x.json"
+    target.write_text("old")
+
+    def broken(tmp):
+        tmp.write_text("half")
+        raise RuntimeError("disk full")
+
+    with pytest.raises(RuntimeError):
+        store.atomic_write(target, broken)
+    assert target.read_text() == "old"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["x.json"]
+
+
+def test_timeseries_has_run_id_and_units_and_reads_as_a_dataset(tmp_path):
+    layout = StudyLayout(tmp_path / "s")
+    layout.make_dirs()
+    for i, run_id in enumerate(["aaaa", "bbbb"]):
+        assert store.write_timeseries(layout.timeseries_path(run_id), run_id, frame(scale=i + 1), UNITS) == 5
+    # a temporary left by a killed writer is invisible to readers
+    (layout.timeseries_dir / ".cccc.parquet.tmp-1-deadbeef").write_bytes(b"PAR1 garbage")
+    both = pd.read_parquet(layout.timeseries_dir)
+    assert sorted(both["run_id"].unique()) == ["aaaa", "bbbb"] and len(both) == 10
+    schema = ds.dataset(layout.timeseries_dir).schema
+    assert schema.names[0] == "run_id"
+    assert {n: schema.field(n).metadata[b"unit"].decode() for n in UNITS} == UNITS
+    b = both[both["run_id"] == "bbbb"].reset_index(drop=True)
+    pd.testing.assert_series_equal(b["gallery_pressure_pa"], frame(scale=2)["gallery_pressure_pa"])
+
+
+# ------------------------------------------------------------------------------ records
+
+
+def case(i, run_id, **values):
+    return RunCase(Case(i, f"case {i}", values, {}), run_id, None)
+
+
+def test_record_round_trip_keeps_missing_values_missing(tmp_path):
+    path = tmp_path / "r.json"
+    store.write_record(path, {"run_id": "r", "metrics": {"a": math.nan, "b": np.float64(2.5), "n": np.int64(3),
+                                                       "flag": np.bool_(True), "none": None}})
+    got = store.read_record(path)["metrics"]
+    assert got == {"a": None, "b": 2.5, "n": 3, "flag": True, "none": None}
+
+
+def test_only_complete_runs_are_trusted(tmp_path):
+    layout = StudyLayout(tmp_path / "s")
+    layout.make_dirs()
+    store.write_timeseries(layout.timeseries_path("ok1"), "ok1", frame(), UNITS)
+    store.write_record(layout.record_path("ok1"), {"run_id": "ok1", "status": "ok", "timeseries_rows": 5})
+    # ok record whose series is missing, or shorter than recorded: not trusted
+    store.write_record(layout.record_path("gone"), {"run_id": "gone", "status": "ok", "timeseries_rows": 5})
+    store.write_timeseries(layout.timeseries_path("short"), "short", frame(3), UNITS)
+    store.write_record(layout.record_path("short"), {"run_id": "short", "status": "ok", "timeseries_rows": 5})
+    # a failed run has no series and is trusted; a corrupt record is not; a series alone is not
+    store.write_record(layout.record_path("bad"), {"run_id": "bad", "status": "timeout", "timeseries_rows": None})
+    layout.record_path("junk").write_text('{"run_id": "ju')
+    store.write_timeseries(layout.timeseries_path("orphan"), "orphan", frame(), UNITS)
+    trusted = store.trusted_records(layout, ["ok1", "gone", "short", "bad", "junk", "orphan"])
+    assert sorted(trusted) == ["bad", "ok1"]
+
+
+def test_runs_table_types_and_failed_rows(tmp_path):
+    cases = [case(0, "r0", **{"spool.spring_rate": 4000.0}), case(1, "r1", **{"spool.spring_rate": 2000.0}),
+             case(2, "r2", **{"spool.spring_rate": 6000.0})]
+    records = {
+        "r1": {"status": "timeout", "message": "wall-time limit", "metrics": {"solver_steps": 4}},
+        "r0": {"status": "ok", "message": "ok",
+               "metrics": {"onset_speed_rpm": 1871.0, "oscillating": False, "solver_steps": 135, "ripple_pa": None}},
+    }
+    table = store.runs_table(cases, records, {"spool.spring_rate": 4000.0})
+    assert list(table["run_id"]) == ["r0", "r1"]                  # design order; r2 has no record yet
+    assert table["oscillating"].dtype == "boolean" and table["solver_steps"].dtype == "Int64"
+    failed = table.iloc[1]
+    assert failed["status"] == "timeout" and np.isnan(failed["onset_speed_rpm"])
+    assert pd.isna(failed["oscillating"]) and failed["solver_steps"] == 4
+    assert np.isnan(table.iloc[0]["ripple_pa"])
+    assert set(store.METRIC_COLUMNS) <= set(table.columns)
+
+
+# -------------------------------------------------------------------------- housekeeping
+
+
+def test_clean_and_prune(tmp_path):
+    layout = StudyLayout(tmp_path / "s")
+    layout.make_dirs()
+    for run_id in ("keep", "stale"):
+        store.write_timeseries(layout.timeseries_path(run_id), run_id, frame(), UNITS)
+        store.write_record(layout.record_path(run_id), {"run_id": run_id, "status": "ok", "timeseries_rows": 5})
+    (layout.records_dir / ".keep.json.tmp-9-abcdef12").write_text("{")
+    assert store.clean_temporaries(layout) == 1
+    assert store.prune(layout, {"keep"}) == 1
+    assert sorted(p.name for p in layout.records_dir.iterdir()) == ["keep.json"]
+    assert sorted(p.name for p in layout.timeseries_dir.iterdir()) == ["keep.parquet"]
+
+
+def test_lock_refuses_a_second_writer(tmp_path):
+    layout = StudyLayout(tmp_path / "s")
+    with store.study_lock(layout):
+        with pytest.raises(LockError, match="another vdop-doe run"):
+            with store.study_lock(layout):
+                pass
+    with store.study_lock(layout):        # released again
+        pass
+
+
+def test_layout_of_needs_a_study_folder(tmp_path):
+    with pytest.raises(PathError, match="no runs.parquet"):
+        store.layout_of(tmp_path)
+    assert not os.listdir(tmp_path)
