@@ -12,7 +12,6 @@ its status, message and NaN metrics.  Nothing else is caught.
 """
 from __future__ import annotations
 
-import contextlib
 import importlib
 import logging
 import os

@@ -70,9 +70,22 @@ class DoeHelpers:
             assert done.returncode == rc, done.stdout + done.stderr
         return done
 
-    def popen(self, *args: str, cwd: Path | None = None) -> subprocess.Popen:
+    def invoke(self, *args: str, rc: int | None = None):
+        """``vdop-doe ARGS`` in this process (typer's CliRunner); returns the click Result."""
+        from typer.testing import CliRunner
+
+        from pipeline.cli import app
+
+        result = CliRunner().invoke(app, [str(a) for a in args])
+        if rc is not None:
+            assert result.exit_code == rc, result.output
+        return result
+
+    def popen(self, *args: str, cwd: Path | None = None, new_session: bool = False) -> subprocess.Popen:
+        """Start ``vdop-doe ARGS``; ``new_session`` gives it its own process group (for Ctrl-C)."""
         return subprocess.Popen([sys.executable, "-m", "pipeline.cli", *map(str, args)], cwd=cwd or self.tmp_path,
-                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=self.cli_env())
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=self.cli_env(),
+                                start_new_session=new_session)
 
     def comparable(self, table: pd.DataFrame) -> pd.DataFrame:
         """runs.parquet without its timing columns."""
@@ -88,3 +101,9 @@ class DoeHelpers:
 @pytest.fixture
 def doe(tmp_path) -> DoeHelpers:
     return DoeHelpers(tmp_path)
+
+
+@pytest.fixture(scope="session")
+def doe_in():
+    """doe_in(folder) -> DoeHelpers bound to folder (for module-scoped fixtures)."""
+    return DoeHelpers

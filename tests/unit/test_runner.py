@@ -129,3 +129,19 @@ def test_changing_the_study_prunes_runs_no_longer_in_it(doe, small):
     assert len(list(layout.timeseries_dir.glob("*.parquet"))) == 2
     assert np.array_equal(np.sort(pd.read_parquet(layout.timeseries_dir)["run_id"].unique()),
                           np.sort(out.table["run_id"].to_numpy()))
+
+
+def test_measured_trace_gives_error_metrics(doe, small):
+    # the trace is the base run itself (simulated here), so the base run's error is zero up to the
+    # last-bit differences between this process's multi-threaded BLAS and the worker's single
+    # thread (~1e-2 Pa seen; 1 Pa allowed, 3e-6 relative), and the other levels' errors are their
+    # real offsets (> 1 kPa for a +-25 % spool spring)
+    base = small.run_cases()[0]
+    direct = simulate(base.pump, Scenario(small.profile, small.output_rate_hz)).timeseries
+    direct[["time_s", "gallery_pressure_pa"]].to_csv(doe.tmp_path / "trace.csv", index=False)
+    study = load_study(doe.write_study(measured="trace.csv"))
+    table = run_study(study, StudyLayout(doe.tmp_path / "results" / "small"), recordings=False, progress=None).table
+    assert table["rmse_pa"].iloc[0] < 1.0 and table["max_error_pa"].iloc[0] < 1.0
+    others = table.iloc[1:]
+    assert (others["rmse_pa"] > 1e3).all() and (others["max_error_pa"] >= others["rmse_pa"]).all()
+    assert table["run_id"].iloc[0] != base.run_id          # the trace is part of the run's inputs
