@@ -14,7 +14,7 @@ import pandas as pd
 import typer
 
 from . import store
-from .runner import run_study, unique_cases
+from .runner import OverviewOptions, run_study, unique_cases
 from .store import LockError, PathError
 from .study import Study, StudyError, load_study, parse_overrides
 
@@ -86,6 +86,10 @@ def run(
     rerun_failed: Annotated[bool, typer.Option("--rerun-failed", help="Run failed runs again.")] = False,
     no_rrd: Annotated[bool, typer.Option("--no-rrd", help="Write no Rerun recordings.")] = False,
     rrd_per_run: Annotated[bool, typer.Option("--rrd-per-run", help="One .rrd per run even for > 50 runs.")] = False,
+    rrd_max_runs: Annotated[int, typer.Option("--rrd-max-runs", min=1,
+                                              help="Runs overlaid in study.rrd (the first N in design order).")] = 200,
+    rrd_decimate: Annotated[Optional[int], typer.Option("--rrd-decimate", min=2,
+                                                        help="Overlay every run, each cut to N samples.")] = None,
     backend: Annotated[Backend, typer.Option("--backend", help="Parallel backend.")] = Backend.loky,
     set_: SetOption = None,
 ) -> None:
@@ -100,6 +104,7 @@ def run(
     try:
         outcome = run_study(study, layout, jobs=jobs, force=force, rerun_failed=rerun_failed,
                             backend=backend.value, recordings=not no_rrd, rrd_per_run=rrd_per_run or None,
+                            overview=OverviewOptions(max_runs=rrd_max_runs, decimate_to=rrd_decimate),
                             argv=sys.argv)
     except LockError as err:
         raise _fail(str(err)) from None
@@ -158,10 +163,7 @@ def view(
 ) -> None:
     """Open the study's Rerun recording (or one run's) in the viewer."""
     layout = _layout(folder)
-    try:
-        from . import recording
-    except ImportError:
-        raise _fail("pipeline.recording is not available; install rerun-sdk") from None
+    from . import recording  # imported here: rerun is slow to import and only this command needs it
     if run_id is None:
         path = layout.study_rrd
         if not path.is_file():

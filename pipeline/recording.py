@@ -768,3 +768,30 @@ def open_viewer(path: str | Path) -> str:
         start_new_session=True,
     )
     return f"Opened the Rerun viewer: {shlex.join(command)}"
+
+
+def read_series(path: str | Path) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Read an .rrd back: temporal scalars per entity as (sim_time [ns], value in display units).
+
+    The Parquet store stays the primary copy; this is for checks and for scripts that want the
+    recorded curves without the viewer.
+    """
+    from collections import defaultdict
+
+    from rerun.chunk import RrdReader
+
+    parts: dict[str, list[tuple[np.ndarray, np.ndarray]]] = defaultdict(list)
+    for chunk in RrdReader(Path(path)).stream():
+        batch = chunk.to_record_batch()
+        if chunk.is_static or "Scalars:scalars" not in batch.schema.names:
+            continue
+        times = batch.column(TIMELINE).cast("int64").to_numpy()
+        values = np.array([v[0] for v in batch.column("Scalars:scalars").to_pylist()], dtype=np.float64)
+        parts[chunk.entity_path].append((times, values))
+    out = {}
+    for entity, pieces in parts.items():
+        times = np.concatenate([p[0] for p in pieces])
+        values = np.concatenate([p[1] for p in pieces])
+        order = np.argsort(times, kind="stable")
+        out[entity] = (times[order], values[order])
+    return out

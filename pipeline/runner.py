@@ -12,7 +12,6 @@ its status, message and NaN metrics.  Nothing else is caught.
 """
 from __future__ import annotations
 
-import importlib
 import logging
 import os
 import platform
@@ -31,7 +30,7 @@ from model import MODEL_VERSION
 from model.params import get_value
 from model.simulate import OUTPUT_UNITS, Scenario, SolverOptions, simulate
 
-from . import store
+from . import recording, store
 from .designs import RunCase, file_digest
 from .store import StudyLayout
 from .study import Study
@@ -120,18 +119,7 @@ def execute(task: RunTask) -> RunOutcome:
     return RunOutcome(rc.run_id, rc.case.label, status, message)
 
 
-def _recording():
-    """pipeline.recording if it is importable (it is optional for running a study)."""
-    try:
-        return importlib.import_module("pipeline.recording")
-    except ImportError:
-        return None
-
-
 def _write_run_rrd(task: RunTask, timeseries: pd.DataFrame, metrics: dict[str, Any]) -> None:
-    recording = _recording()
-    if recording is None:
-        return
     rc = task.run_case
     recording.write_run_recording(task.layout.run_rrd_path(rc.run_id), run_id=rc.run_id, label=rc.case.label,
                                   timeseries=timeseries, properties={**rc.case.values, **metrics})
@@ -256,12 +244,12 @@ class Progress:
 
 def run_study(study: Study, layout: StudyLayout, *, jobs: int | None = None, force: bool = False,
               rerun_failed: bool = False, backend: str = "loky", recordings: bool = True,
-              rrd_per_run: bool | None = None, progress: TextIO | None = sys.stderr,
-              argv: list[str] | None = None) -> StudyOutcome:
+              rrd_per_run: bool | None = None, overview: OverviewOptions | None = None,
+              progress: TextIO | None = sys.stderr, argv: list[str] | None = None) -> StudyOutcome:
     """Execute the runs of ``study`` that are not done and rebuild its results folder.
 
     ``recordings`` False skips every .rrd; ``rrd_per_run`` None follows the study (default: per-run
-    recordings when the study has <= RRD_PER_RUN_MAX runs).  KeyboardInterrupt is absorbed into
+    recordings when the study has <= RRD_PER_RUN_MAX runs); ``overview`` limits study.rrd.  KeyboardInterrupt is absorbed into
     ``interrupted=True`` after the results folder is made consistent; other errors propagate.
     """
     started_at, t0 = _now(), time.perf_counter()
@@ -295,8 +283,8 @@ def run_study(study: Study, layout: StudyLayout, *, jobs: int | None = None, for
             outcome.interrupted = True
         finally:
             _finish(study, layout, cases, outcome, complete, manifest, t0)
-        if complete and recordings and (outcome.executed or not layout.study_rrd.exists()):
-            outcome.notes.append(write_study_overview(study, layout, cases, outcome.table))
+        if complete and recordings:  # rebuilt every time: cheap (<= max_runs runs) and never stale
+            outcome.notes.append(write_study_overview(study, layout, cases, outcome.table, overview))
     return outcome
 
 
@@ -378,11 +366,13 @@ def _manifest(study: Study, layout: StudyLayout, started_at: str, argv: list[str
 # ----------------------------------------------------------------------------- recording
 
 
-def write_study_overview(study: Study, layout: StudyLayout, cases: list[RunCase], table: pd.DataFrame) -> str:
-    """study.rrd from the stored time series, streamed one run at a time; returns a note."""
-    recording = _recording()
-    if recording is None:
-        return "pipeline.recording is not available; no study.rrd written"
+def write_study_overview(study: Study, layout: StudyLayout, cases: list[RunCase], table: pd.DataFrame,
+                         options: "OverviewOptions | None" = None) -> str:
+    """study.rrd from the stored time series, streamed one run at a time; returns a note.
+
+    Built from the store, so a resumed study's overview holds every finished run exactly once.
+    """
+    options = options or OverviewOptions()
     colour = {rc.run_id: rc.case.colour_key for rc in cases}
     ok = table[table["status"] == "ok"]
     factor_keys = [f.key for f in study.factors]
@@ -396,5 +386,14 @@ def write_study_overview(study: Study, layout: StudyLayout, cases: list[RunCase]
     summary = recording.write_study_recording(
         layout.study_rrd, study_name=study.name, runs=runs(), run_table=table,
         properties={"design": study.design, "seed": study.seed, "factors": ", ".join(factor_keys),
-                    "pump": study.pump_path.name})
-    return summary.note
+                    "pump": study.pump_path.name},
+        max_runs=options.max_runs, decimate_to=options.decimate_to)
+    return f"{layout.study_rrd.name}: {summary.note}"
+
+
+@dataclass(frozen=True)
+class OverviewOptions:
+    """study.rrd size limits: at most ``max_runs`` runs, or every run cut to ``decimate_to`` samples."""
+
+    max_runs: int = 200
+    decimate_to: int | None = None

@@ -23,6 +23,7 @@ from rerun.chunk import RrdReader
 
 from pipeline import recording as rec
 from pipeline.recording import (
+    read_series,
     PANELS,
     SIGNALS,
     RecordingSummary,
@@ -94,25 +95,6 @@ def synthetic_timeseries(run_id: str, *, n_rows: int = 120, seed: int = 0, dt_s:
 def expected_display(frame: pd.DataFrame, column: str) -> np.ndarray:
     scale = next(v for k, v in sorted(DISPLAY_SCALE.items(), key=lambda kv: -len(kv[0])) if column.endswith(k))
     return frame[column].to_numpy() * scale
-
-
-def read_series(path: Path) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-    """Temporal scalar data per entity as (sim_time [ns], value), sorted by time."""
-    parts: dict[str, list[tuple[np.ndarray, np.ndarray]]] = defaultdict(list)
-    for chunk in RrdReader(path).stream():
-        batch = chunk.to_record_batch()
-        if chunk.is_static or "Scalars:scalars" not in batch.schema.names:
-            continue
-        times = batch.column("sim_time").cast("int64").to_numpy()
-        values = np.array([v[0] for v in batch.column("Scalars:scalars").to_pylist()], dtype=np.float64)
-        parts[chunk.entity_path].append((times, values))
-    out = {}
-    for entity, pieces in parts.items():
-        times = np.concatenate([p[0] for p in pieces])
-        values = np.concatenate([p[1] for p in pieces])
-        order = np.argsort(times, kind="stable")
-        out[entity] = (times[order], values[order])
-    return out
 
 
 def read_static(path: Path, column: str) -> dict[str, list]:
