@@ -1,6 +1,6 @@
 """Fixtures of the DOE pipeline tests: small study files in a temporary folder, the CLI as a
-subprocess.  Helpers are reached through the ``doe`` fixture (tests/unit and tests/integration
-have their own conftest modules, so nothing is imported from here by name).
+subprocess, and the reference pump.  Helpers are reached through the ``doe`` fixture (nothing is
+imported from here by name).
 """
 from __future__ import annotations
 
@@ -107,3 +107,23 @@ def doe(tmp_path) -> DoeHelpers:
 def doe_in():
     """doe_in(folder) -> DoeHelpers bound to folder (for module-scoped fixtures)."""
     return DoeHelpers
+
+
+# ----------------------------------------------------------------------------- model fixtures
+@pytest.fixture(scope="session")
+def reference_path() -> Path:
+    return CONFIGS / "pumps" / "reference.yaml"
+
+
+@pytest.fixture(scope="session")
+def reference_pump(reference_path):
+    from model.params import load_pump
+
+    return load_pump(reference_path)
+
+
+@pytest.fixture(scope="session")
+def reference_system(reference_pump):
+    from model.system import PumpSystem
+
+    return PumpSystem(reference_pump)
