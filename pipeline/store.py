@@ -140,14 +140,21 @@ def layout_of(folder: str | Path) -> StudyLayout:
 # -------------------------------------------------------------------------- atomic writes
 
 
-def atomic_write(path: Path, write: Callable[[Path], None]) -> Path:
-    """Call ``write(tmp)`` on a dot-prefixed temporary beside ``path``, fsync, then os.replace."""
+def atomic_write(path: Path, write: Callable[[Path], None], *, fsync: bool = False) -> Path:
+    """Call ``write(tmp)`` on a dot-prefixed temporary beside ``path``, then os.replace.
+
+    The rename makes the file appear whole or not at all to a process killed at any moment
+    (Ctrl-C, kill -9).  Per-run files skip ``fsync`` (it costs more than the run itself): after an
+    OS crash a torn file fails the record/time-series validation in :func:`trusted_records` and
+    the run is simply redone.  The manifest and runs.parquet are fsynced.
+    """
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}{_TMP_MARK}{os.getpid()}-{uuid.uuid4().hex[:8]}")
     try:
         write(tmp)
-        with open(tmp, "rb") as fh:
-            os.fsync(fh.fileno())
+        if fsync:
+            with open(tmp, "rb") as fh:
+                os.fsync(fh.fileno())
         os.replace(tmp, path)
     finally:
         if tmp.exists():
@@ -155,8 +162,8 @@ def atomic_write(path: Path, write: Callable[[Path], None]) -> Path:
     return path
 
 
-def _write_text(path: Path, text: str) -> Path:
-    return atomic_write(path, lambda tmp: tmp.write_text(text, encoding="utf-8"))
+def _write_text(path: Path, text: str, *, fsync: bool = False) -> Path:
+    return atomic_write(path, lambda tmp: tmp.write_text(text, encoding="utf-8"), fsync=fsync)
 
 
 def write_timeseries(path: Path, run_id: str, frame: pd.DataFrame, units: Mapping[str, str]) -> int:
@@ -277,7 +284,7 @@ def _typed(table: pd.DataFrame, keys: list[str], metric_names: list[str], has_ta
 
 
 def write_table(path: Path, table: pd.DataFrame) -> Path:
-    return atomic_write(path, lambda tmp: table.to_parquet(tmp, index=False))
+    return atomic_write(path, lambda tmp: table.to_parquet(tmp, index=False), fsync=True)
 
 
 def read_runs(folder: str | Path) -> pd.DataFrame:
@@ -288,7 +295,8 @@ def read_runs(folder: str | Path) -> pd.DataFrame:
 
 
 def write_manifest(layout: StudyLayout, manifest: Mapping[str, Any]) -> Path:
-    return _write_text(layout.manifest, json.dumps(_jsonable(manifest), indent=2, allow_nan=False) + "\n")
+    return _write_text(layout.manifest, json.dumps(_jsonable(manifest), indent=2, allow_nan=False) + "\n",
+                       fsync=True)
 
 
 def read_manifest(layout: StudyLayout) -> dict[str, Any] | None:
