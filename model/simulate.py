@@ -26,8 +26,15 @@ def _fast(system, profile, output_rate_hz, options):
     return integrate_fast(system, profile, output_rate_hz, options)
 
 
+def _fast_options():
+    from .fast import DEFAULT_OPTIONS  # tolerances sized to its accuracy target
+    return DEFAULT_OPTIONS
+
+
 # name -> integrate(system, profile, output_rate_hz, options) -> Trajectory
 SOLVERS: dict[str, Callable[..., Trajectory]] = {"reference": integrate, "fast": _fast}
+# name -> the options used when the caller gives none
+DEFAULT_OPTIONS: dict[str, Callable[[], SolverOptions]] = {"reference": SolverOptions, "fast": _fast_options}
 
 
 @dataclass(frozen=True)
@@ -55,9 +62,23 @@ class SimulationResult:
     events: list = field(default_factory=list)
 
 
+GRAZE_S = 1e-3  # a body that returns to its stop within this time only grazed it
+
+
 def _event_speed(trajectory: Trajectory, profile: SpeedProfile, names) -> float:
-    for t, name in trajectory.events:
-        if name in names:
+    """Speed at the first event in ``names`` that is not a graze.
+
+    A part that leaves its stop and is back on it within GRAZE_S (a force touching zero at a
+    speed maximum, say) has not opened; counting it would make the metric depend on whether a
+    solver resolves a nanosecond excursion.
+    """
+    events = trajectory.events
+    for i, (t, name) in enumerate(events):
+        if name not in names:
+            continue
+        body = name.split()[0]
+        back = next((t2 for t2, n2 in events[i + 1:] if n2.startswith(body) and "hits" in n2), None)
+        if back is None or back - t > GRAZE_S:
             return float(profile.speed(t))
     return np.nan
 
@@ -75,17 +96,18 @@ def simulate(pump: Pump, scenario: Scenario, *, solver: str = "reference", optio
         return SimulationResult(True, "ok", "ok", frame, out, wall_time_s=out["wall_time_s"])
     if solver not in SOLVERS:
         raise ValueError(f"solver: got {solver!r}; allowed: {', '.join(SOLVERS)}")
-    options = options or SolverOptions()
+    options = options or DEFAULT_OPTIONS[solver]()
     if wall_time_limit_s is not None:
         options = SolverOptions(**{**options.__dict__, "wall_time_limit_s": wall_time_limit_s})
     profile = scenario.profile
     traj = SOLVERS[solver](system, profile, scenario.output_rate_hz, options)
-    frame = output_frame(system, traj.time_s, profile.speed(traj.time_s), traj.states)
+    frame = output_frame(system, traj.time_s, profile.speed(traj.time_s), traj.states, traj.grid_operating_point)
     status = STATUS_NAMES[traj.status]
     if not traj.success:
         out = _metrics.nan_metrics()
     else:
-        steps = output_frame(system, traj.step_time_s, profile.speed(traj.step_time_s), traj.step_states)
+        steps = output_frame(system, traj.step_time_s, profile.speed(traj.step_time_s), traj.step_states,
+                             traj.step_operating_point)
         out = _metrics.run_metrics(
             frame, steps, pressure_base_pa=pump.per_unit.pressure,
             max_displacement_m3=float(system.displacement(pump.geometry.max_eccentricity)),

@@ -63,6 +63,10 @@ class Trajectory:
     nsteps: int = 0
     nfev: int = 0
     wall_time_s: float = 0.0
+    # operating points on the grid / at the steps when the solver computed them itself (fast.py);
+    # None: output_frame computes them
+    grid_operating_point: "OperatingPoint | None" = None
+    step_operating_point: "OperatingPoint | None" = None
 
 
 def _atol(system: PumpSystem, atol_pu: float) -> np.ndarray:

@@ -128,13 +128,20 @@ OUTPUT_UNITS = {
 }
 
 
-def output_frame(system: PumpSystem, time_s, engine_speed_rpm, states) -> "pd.DataFrame":
-    """The spec §7 time-series columns from states (n x 4) at the given speeds (SI + pu)."""
+def output_frame(system: PumpSystem, time_s, engine_speed_rpm, states,
+                 operating_point: OperatingPoint | None = None) -> "pd.DataFrame":
+    """The spec §7 time-series columns from states (n x 4) at the given speeds (SI + pu).
+
+    ``operating_point``: the states' operating points if the caller has them already.
+    """
     import pandas as pd
 
     states = np.atleast_2d(np.asarray(states, dtype=float))
     pump = system.pump
-    op = system.operating_point(np.asarray(engine_speed_rpm, dtype=float), states[:, 0], states[:, 2])
+    if operating_point is None:
+        op = system.operating_point(np.asarray(engine_speed_rpm, dtype=float), states[:, 0], states[:, 2])
+    else:
+        op = operating_point
     pu_p, pu_q = pump.per_unit.pressure, pump.per_unit.flow
     cols = {
         "time_s": np.full(len(states), np.nan) if time_s is None else np.asarray(time_s, dtype=float),

@@ -1,0 +1,168 @@
+"""End-to-end throughput of a 1000-run Latin-hypercube dyno-cycle study with the fast solver.
+
+Writes a study YAML into a temporary folder (the reference pump; six control-side parameters
++-30 % as in configs/lhs.yaml; the 600 s dyno-like cycle at 10 Hz; ``solver: fast``) and runs
+
+    vdop-doe run STUDY.yaml --jobs 2 --out DIR [--no-rrd]
+
+twice, with and without Rerun recordings.  Parquet output is always written.  Measured from
+outside the CLI process: wall time and runs/s, the time to the first stored result (worker
+start, imports and loading the compiled solver from numba's cache included), and each worker's
+resident memory -- its peak (VmHWM) and its size after 10 %, 50 % and 100 % of the runs, to show
+that it does not grow with the number of runs.  A warm-up run first fills numba's cache, so the
+study measures what every study after the first pays.
+
+    python benchmarks/bench_study.py [--runs 1000] [--jobs 2] [--keep DIR]
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import psutil
+import yaml
+
+REPO = Path(__file__).resolve().parents[1]
+
+FACTORS = {  # +-30 % around the reference values (configs/lhs.yaml)
+    "spool.spring_rate": {"range": [2800.0, 5200.0]},
+    "spool.precompression": {"range": [6.0e-3, 11.0e-3]},
+    "ring.spring_rate": {"range": [1.4e4, 2.6e4]},
+    "ring.precompression": {"range": [1.4e-3, 2.6e-3]},
+    "orifice.diameter": {"range": [0.85e-3, 1.55e-3]},
+    "valve.hole_diameter": {"range": [1.05e-3, 1.95e-3]},
+}
+
+
+def study_yaml(folder: Path, name: str, runs: int, jobs: int) -> Path:
+    study = {
+        "name": name,
+        "description": "benchmark: LHS on the dyno-like cycle with the fast solver",
+        "pump": str(REPO / "configs" / "pumps" / "reference.yaml"),
+        "scenario": {"profile": {"kind": "table", "path": str(REPO / "configs" / "profiles" / "dyno_like_speed.csv")},
+                     "output_rate_hz": 10},
+        "factors": FACTORS,
+        "design": {"name": "latin_hypercube", "samples": runs},
+        "seed": 20240605,
+        "jobs": jobs,
+        "solver": "fast",
+        "timeout_s": 120,
+    }
+    path = folder / f"{name}.yaml"
+    path.write_text(yaml.safe_dump(study, sort_keys=False))
+    return path
+
+
+def warm_cache() -> float:
+    """Compile (or load) the fast solver once, in a separate interpreter, so its cache is filled."""
+    code = ("from model.params import load_pump; from model.profiles import ramp; "
+            "from model.simulate import simulate, Scenario; "
+            "simulate(load_pump('configs/pumps/reference.yaml'), Scenario(ramp(700, 4000, 60)), solver='fast')")
+    t0 = time.perf_counter()
+    subprocess.run([sys.executable, "-c", code], cwd=REPO, check=True)
+    return time.perf_counter() - t0
+
+
+def _hwm_kib(proc: psutil.Process) -> int | None:
+    try:
+        for line in Path(f"/proc/{proc.pid}/status").read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1])
+    except OSError:
+        return None
+    return None
+
+
+def run_once(study: Path, out: Path, runs: int, jobs: int, rrd: bool) -> dict:
+    name = study.stem
+    records = out / name / "records"
+    cmd = [sys.executable, "-m", "pipeline.cli", "run", str(study), "--jobs", str(jobs), "--out", str(out)]
+    if not rrd:
+        cmd.append("--no-rrd")
+    t0 = time.perf_counter()
+    proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    parent = psutil.Process(proc.pid)
+    first = None
+    peak_kib: dict[int, int] = {}
+    rss_at: dict[int, dict[int, float]] = {}     # milestone -> pid -> MiB
+    milestones = [max(1, runs // 10), runs // 2, runs]
+    last_done = 0
+    while proc.poll() is None:
+        done = sum(1 for _ in records.glob("*.json")) if records.is_dir() else 0
+        now = time.perf_counter()
+        if first is None and done >= 1:
+            first = now - t0
+        try:
+            workers = [p for p in parent.children(recursive=True) if "python" in p.name().lower()]
+        except psutil.Error:
+            workers = []
+        for w in workers:
+            hwm = _hwm_kib(w)
+            if hwm:
+                peak_kib[w.pid] = max(peak_kib.get(w.pid, 0), hwm)
+        for m in milestones:
+            if last_done < m <= done:
+                snap = {}
+                for w in workers:
+                    try:
+                        snap[w.pid] = w.memory_info().rss / 2 ** 20
+                    except psutil.Error:
+                        pass
+                rss_at[m] = snap
+        last_done = done
+        time.sleep(0.05)
+    wall = time.perf_counter() - t0
+    output = proc.stdout.read()
+    done = sum(1 for _ in records.glob("*.json"))
+    return {"wall_s": wall, "first_s": first, "done": done, "rc": proc.returncode, "output": output,
+            "peak_mib": {pid: kib / 1024 for pid, kib in peak_kib.items()}, "rss_at": rss_at,
+            "parquet_mib": sum(f.stat().st_size for f in (out / name).rglob("*.parquet")) / 2 ** 20,
+            "rrd_mib": sum(f.stat().st_size for f in (out / name).rglob("*.rrd")) / 2 ** 20}
+
+
+def report(label: str, res: dict, runs: int) -> None:
+    print(f"\n== {label}")
+    if res["rc"] != 0 or res["done"] != runs:
+        print(f"   FAILED: exit code {res['rc']}, {res['done']}/{runs} records\n{res['output'][-3000:]}")
+        return
+    steady = (runs - 1) / (res["wall_s"] - res["first_s"]) if res["first_s"] else float("nan")
+    print(f"   {runs} runs in {res['wall_s']:.1f} s: {runs / res['wall_s']:.1f} runs/s overall, "
+          f"{steady:.1f} runs/s after the first result")
+    print(f"   time to first result: {res['first_s']:.2f} s")
+    biggest = sorted(res["peak_mib"].items(), key=lambda kv: -kv[1])
+    print("   peak RSS per process (VmHWM): " + ", ".join(f"{mib:.0f} MiB" for _, mib in biggest[:6]))
+    for m, snap in sorted(res["rss_at"].items()):
+        print(f"   RSS after {m:5d} runs: " + ", ".join(f"{v:.0f} MiB" for v in sorted(snap.values(), reverse=True)))
+    print(f"   output: {res['parquet_mib']:.1f} MiB Parquet, {res['rrd_mib']:.1f} MiB .rrd")
+    print("   " + "\n   ".join(res["output"].strip().splitlines()[-3:]))
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--runs", type=int, default=1000)
+    parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument("--keep", type=Path, default=None, help="keep the results here instead of a temp dir")
+    args = parser.parse_args(argv)
+    tmp = Path(tempfile.mkdtemp(prefix="bench_study_"))
+    out = args.keep or tmp / "results"
+    try:
+        print(f"machine: {os.cpu_count()} cores; NUMBA_CACHE_DIR={os.environ.get('NUMBA_CACHE_DIR', '(numba default)')}")
+        print(f"warm-up (fills the numba cache if empty): {warm_cache():.1f} s")
+        for rrd in (False, True):
+            name = "bench_rrd" if rrd else "bench_parquet"
+            study = study_yaml(tmp, name, args.runs, args.jobs)
+            res = run_once(study, out, args.runs, args.jobs, rrd)
+            report(f"{args.runs}-run LHS, dyno cycle, solver fast, --jobs {args.jobs}, Parquet"
+                   + (" + .rrd" if rrd else " (--no-rrd)"), res, args.runs)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,893 @@
+"""Fast compiled integrator: Radau IIA(5) in numba, with end stops and profile knots as events.
+
+The same model and the same stop semantics as :mod:`model.solver` (the reference), in one jitted
+call per run:
+
+* **Right-hand side** -- the scalar kernels of :mod:`model.kernels`, compiled unchanged with
+  ``numba.njit`` (their code objects are rebound to a namespace of compiled siblings; the physics
+  is not re-implemented here).
+* **Method** -- the 3-stage Radau IIA collocation method of order 5 (L-stable, embedded error
+  estimate of order 3, cubic collocation dense output), a port of ``scipy.integrate.Radau``
+  (Hairer & Wanner, *Solving ODEs II*, IV.8): simplified Newton on the real/complex
+  eigen-decomposition of the Radau matrix, a forward-difference 4x4 Jacobian reused across steps,
+  predictive (Gustafsson) step control.  Three departures from scipy, each for a reason:
+
+  - *error norm*: positions per unit of ``atol + rtol*|x|`` as in ``solver._atol``; a velocity
+    error counts against ``max(its own scale, 1e3/s x the position scale)`` -- a velocity
+    tolerance of "the position tolerance per millisecond", the unit convention of
+    ``solver._atol``.  Without it the quasi-static velocities (~1e-5 m/s) make every profile
+    knot collapse the step to 1e-4 s, for no gain in the positions or pressures;
+  - *unstable modes*: a Jacobian eigenvalue with positive real part caps the step at
+    ``_STAB_CAP/|lambda|`` and the Jacobian is refreshed at least every ``_JAC_MAX_AGE_S``.  An
+    L-stable method taking h*|lambda| >> 1 damps every mode, the unstable ones too, and would
+    glide along an unstable equilibrium instead of developing its limit cycle (it does, at
+    rtol 1e-3, for the thesis damping);
+  - *knots*: the first step after a knot starts at ``_KNOT_GROWTH`` x the first step the
+    previous knot needed instead of being shrunk there by rejections.
+
+* **End stops** -- saturated integrators exactly as in :mod:`model.solver`: a free body whose
+  position crosses a stop (by 1e-12 strokes), or a held body whose static force reverses, is an
+  event located by Illinois root finding on the step's dense output; the integration restarts
+  there after the transition (snap onto the stop with zero velocity, hold while the force pushes
+  into the stop, release the instant it reverses).  Nothing is clipped after the fact; there is
+  no penalty spring.
+* **Profile knots** -- every piece of the piecewise-linear speed is its own segment, so a kink or
+  jump of the speed never lies inside a step.
+* **Outputs** -- the output grid from the dense output; every accepted step (time, state) for the
+  ripple/oscillation metrics; the event log; status ok / failed / timeout (wall clock read every
+  ``_WALL_CHECK_STEPS`` steps) / chattering, as in :mod:`model.solver`; and the operating points
+  on the grid and at the steps from the compiled kernels, so that building the output frame
+  does not cost more than the integration.
+
+Compiled code is cached on disk (``cache=True``; ``NUMBA_CACHE_DIR`` chooses where).  numba keys
+a cache entry on the file that defines the function only, so the entry points are closures over
+a digest of ``kernels.py``: editing the physics invalidates them.  Everything is single-threaded
+and deterministic.
+"""
+from __future__ import annotations
+
+import hashlib
+import inspect
+import math
+import time
+import types
+from pathlib import Path
+
+import numba
+import numpy as np
+
+from . import kernels
+from .profiles import SpeedProfile
+from .solver import (BODY_NAMES, FREE, LOWER, STATUS_CHATTER, STATUS_FAILED, STATUS_OK, STATUS_TIMEOUT, UPPER,
+                     SolverOptions, Trajectory, _atol, output_grid)
+from .system import OperatingPoint, PumpSystem
+
+__all__ = ["integrate_fast", "operating_points", "DEFAULT_OPTIONS", "EVENT_NAMES", "KERNELS_DIGEST"]
+
+# Tolerances used when no options are given: the fast solver's accuracy target is 0.5 % of the
+# per-unit outputs; on the reference pump these give ~2e-4 pu (tests/integration/test_fast_accuracy.py).
+DEFAULT_OPTIONS = SolverOptions(rtol=1e-5, atol_pu=1e-7)
+
+_WALL_CHECK_STEPS = 2000  # read the wall clock every this many accepted steps
+_EVENT_EPS = 1e-12        # stop events fire 1e-12 strokes beyond the stop, as in solver.py
+_VELOCITY_RATE = 1e3      # [1/s] velocity tolerance >= position tolerance per millisecond
+_STAB_CAP = 0.5           # h*|lambda| limit for unstable modes
+_JAC_MAX_AGE_S = 0.5      # refresh the Jacobian (and the stability check) at least this often
+_KNOT_GROWTH = 2.0
+
+# event codes: body * 8 + kind
+_HIT_LOWER, _HIT_UPPER, _LEAVE_LOWER, _LEAVE_UPPER, _CRACK_OPEN, _CRACK_CLOSE = range(6)
+_KIND_TEXT = ("hits lower stop", "hits upper stop", "leaves lower stop", "leaves upper stop",
+              "cracks open", "closes")
+EVENT_NAMES = {body * 8 + kind: f"{BODY_NAMES[body]} {text}"
+               for body in (0, 1) for kind, text in enumerate(_KIND_TEXT)}
+
+
+# -- the kernels, compiled -------------------------------------------------------------------
+def _compiled_kernels() -> dict:
+    """numba versions of every function of :mod:`kernels`, calling each other (not the Python ones)."""
+    namespace = {"math": math, "np": np}
+    for name, fn in vars(kernels).items():
+        if inspect.isfunction(fn) and fn.__module__ == kernels.__name__ and name != "constants":
+            clone = types.FunctionType(fn.__code__, namespace, name, fn.__defaults__, fn.__closure__)
+            namespace[name] = numba.njit(clone)
+    return namespace
+
+
+_K = _compiled_kernels()
+_k_rhs = _K["rhs"]
+_k_static_forces = _K["static_forces"]
+_k_operating_point = _K["operating_point"]
+KERNELS_DIGEST = hashlib.sha256(Path(kernels.__file__).read_bytes()).hexdigest()
+
+# -- Radau IIA(5) coefficients (scipy.integrate._ivp.radau) ------------------------------------
+_S6 = 6.0 ** 0.5
+_C = np.array([(4.0 - _S6) / 10.0, (4.0 + _S6) / 10.0, 1.0])
+_E = np.array([-13.0 - 7.0 * _S6, -13.0 + 7.0 * _S6, -1.0]) / 3.0
+_MU_REAL = 3.0 + 3.0 ** (2.0 / 3.0) - 3.0 ** (1.0 / 3.0)
+_MU_COMPLEX = (3.0 + 0.5 * (3.0 ** (1.0 / 3.0) - 3.0 ** (2.0 / 3.0))
+               - 0.5j * (3.0 ** (5.0 / 6.0) + 3.0 ** (7.0 / 6.0)))
+_T = np.array([[0.09443876248897524, -0.14125529502095421, 0.03002919410514742],
+               [0.25021312296533332, 0.20412935229379994, -0.38294211275726192],
+               [1.0, 1.0, 0.0]])
+_TI = np.array([[4.17871859155190428, 0.32768282076106237, 0.52337644549944951],
+                [-4.17871859155190428, -0.32768282076106237, 0.47662355450055044],
+                [0.50287263494578682, -2.57192694985560522, 0.59603920482822492]])
+_TI_COMPLEX = _TI[1] + 1j * _TI[2]
+_P = np.array([[13.0 / 3.0 + 7.0 * _S6 / 3.0, -23.0 / 3.0 - 22.0 * _S6 / 3.0, 10.0 / 3.0 + 5.0 * _S6],
+               [13.0 / 3.0 - 7.0 * _S6 / 3.0, -23.0 / 3.0 + 22.0 * _S6 / 3.0, 10.0 / 3.0 - 5.0 * _S6],
+               [1.0 / 3.0, -8.0 / 3.0, 10.0 / 3.0]])
+_NEWTON_MAXITER = 6
+_MIN_FACTOR, _MAX_FACTOR = 0.2, 10.0
+_EPS = float(np.finfo(float).eps)
+_N = 4
+
+# step-controller state, one float array (index names) and one flag array
+_H, _H_OLD, _ERR_OLD, _H_LU, _H_STAB, _T_JAC, _NFEV, _FACCON = range(8)
+_LU_VALID, _JAC_CURRENT, _HAVE_SOL = range(3)
+
+_jit = numba.njit(cache=False)
+
+
+# -- small dense linear algebra ----------------------------------------------------------------
+@_jit
+def _lu_factor(a, piv):
+    """In-place LU with partial pivoting of a small square matrix (real or complex)."""
+    n = a.shape[0]
+    for k in range(n):
+        p, amax = k, abs(a[k, k])
+        for i in range(k + 1, n):
+            if abs(a[i, k]) > amax:
+                p, amax = i, abs(a[i, k])
+        piv[k] = p
+        if p != k:
+            for j in range(n):
+                a[k, j], a[p, j] = a[p, j], a[k, j]
+        if a[k, k] != 0:
+            for i in range(k + 1, n):
+                a[i, k] = a[i, k] / a[k, k]
+                for j in range(k + 1, n):
+                    a[i, j] -= a[i, k] * a[k, j]
+
+
+@_jit
+def _lu_solve(a, piv, b):
+    """Solve in place for b with the factors of :func:`_lu_factor`."""
+    n = a.shape[0]
+    for k in range(n):
+        p = piv[k]
+        if p != k:
+            b[k], b[p] = b[p], b[k]
+    for i in range(n):
+        for j in range(i):
+            b[i] -= a[i, j] * b[j]
+    for i in range(n - 1, -1, -1):
+        for j in range(i + 1, n):
+            b[i] -= a[i, j] * b[j]
+        b[i] = b[i] / a[i, i]
+
+
+# -- right-hand side, Jacobian, scales -----------------------------------------------------------
+@_jit
+def _fun(t, y, out, seg, held, table, kc):
+    """dy/dt at time t of the segment seg = (t_start, n_start, slope) into out."""
+    n_rpm = seg[1] + seg[2] * (t - seg[0])
+    d0, d1, d2, d3 = _k_rhs(n_rpm, y[0], y[1], y[2], y[3], held[0], held[1], table, kc)
+    out[0], out[1], out[2], out[3] = d0, d1, d2, d3
+
+
+@_jit
+def _stability_cap(jac, held):
+    """Largest step h with h*|lambda| <= _STAB_CAP over the unstable eigenvalues (inf if none).
+
+    Radau IIA(5) damps a mode by ~4e-4 (h|lambda|)^6 per step, so at h|lambda| = 0.5 only growth
+    rates below ~1e-2/s of a 250 Hz mode would be lost.  A held body's rows are zero, so its
+    eigenvalues are 0 and the free body's 2x2 block decides; with both free the Routh-Hurwitz
+    test screens out the (usual) stable case before any eigenvalue is computed.
+    """
+    if (held[0] and held[1]) or not np.isfinite(jac).all():  # non-finite: Newton fails on its own
+        return np.inf
+    if held[0] or held[1]:
+        i = 2 if held[0] else 0
+        tr = jac[i, i] + jac[i + 1, i + 1]
+        det = jac[i, i] * jac[i + 1, i + 1] - jac[i, i + 1] * jac[i + 1, i]
+        if tr < 0.0 and det > 0.0:
+            return np.inf
+        disc = 0.25 * tr * tr - det
+        if disc < 0.0:  # complex pair tr/2 +- i*sqrt(-disc), |lambda| = sqrt(det)
+            return _STAB_CAP / math.sqrt(det) if tr > 0.0 else np.inf
+        big = 0.5 * tr + math.sqrt(disc)
+        return _STAB_CAP / big if big > 0.0 else np.inf
+    # characteristic polynomial l^4 + a1 l^3 + a2 l^2 + a3 l + a4 (Faddeev-LeVerrier)
+    m = np.eye(_N)
+    am = np.zeros((_N, _N))
+    a = np.zeros(_N + 1)
+    for k in range(1, _N + 1):
+        for i in range(_N):  # am = jac @ m, by loops: no BLAS, no thread-count dependence
+            for j in range(_N):
+                acc = 0.0
+                for n in range(_N):
+                    acc += jac[i, n] * m[n, j]
+                am[i, j] = acc
+        a[k] = -np.trace(am) / k
+        m[:, :] = am
+        for i in range(_N):
+            m[i, i] += a[k]
+    a1, a2, a3, a4 = a[1], a[2], a[3], a[4]
+    if a1 > 0.0 and a2 > 0.0 and a3 > 0.0 and a4 > 0.0 and a1 * a2 > a3 and a3 * (a1 * a2 - a3) > a1 * a1 * a4:
+        return np.inf
+    lam = np.linalg.eigvals(jac.astype(np.complex128))
+    cap = np.inf
+    for i in range(len(lam)):
+        if lam[i].real > 0.0:
+            cap = min(cap, _STAB_CAP / abs(lam[i]))
+    return cap
+
+
+@_jit
+def _num_jac(t, y, f0, jac, seg, held, table, kc, typ, ctl, yw, fw):
+    """Forward-difference Jacobian at (t, y) (4 evaluations, steps sqrt(eps) per unit of scale)."""
+    for j in range(_N):
+        for i in range(_N):
+            yw[i] = y[i]
+        yw[j] = y[j] + math.sqrt(_EPS) * max(abs(y[j]), typ[j])
+        dy = yw[j] - y[j]
+        _fun(t, yw, fw, seg, held, table, kc)
+        for i in range(_N):
+            jac[i, j] = (fw[i] - f0[i]) / dy
+    ctl[_NFEV] += _N
+    ctl[_H_STAB] = _stability_cap(jac, held)
+    ctl[_T_JAC] = t
+
+
+@_jit
+def _scale(y, y2, atol, rtol, out):
+    """Error weights: atol + rtol*max(|y|, |y2|); velocities at least 1e3/s x position weights."""
+    for j in range(_N):
+        out[j] = atol[j] + max(abs(y[j]), abs(y2[j])) * rtol
+    out[1] = max(out[1], _VELOCITY_RATE * out[0])
+    out[3] = max(out[3], _VELOCITY_RATE * out[2])
+
+
+@_jit
+def _rms(x, scale):
+    s = 0.0
+    for j in range(_N):
+        r = x[j] / scale[j]
+        s += r * r
+    return math.sqrt(s / _N)
+
+
+@_jit
+def _dense(t, t_old, h, y_old, q, out):
+    """Cubic collocation polynomial of a step at t (scipy's RadauDenseOutput)."""
+    x = (t - t_old) / h
+    x2 = x * x
+    x3 = x2 * x
+    for i in range(_N):
+        out[i] = y_old[i] + q[i, 0] * x + q[i, 1] * x2 + q[i, 2] * x3
+
+
+# -- one Radau step ----------------------------------------------------------------------------
+@_jit
+def _collocation(t, y, h, z, scale, tol, lu_r, piv_r, lu_c, piv_c, seg, held, table, kc, ctl,
+                 w, f, yw, dw_r, dw_c):
+    """Simplified Newton for the collocation system (scipy's solve_collocation_system).
+
+    z holds the initial guess and, on return, the stage increments.  Returns
+    (converged, iterations, rate) with rate < 0 when no rate was measured.  As in Hairer's
+    RADAU5, the contraction of the previous solves (ctl[_FACCON] = rate/(1 - rate), relaxed
+    towards 1 by ^0.8) lets the first iteration count as converged: a quasi-static step then
+    costs one iteration, not two.
+    """
+    m_real = _MU_REAL / h
+    m_complex = _MU_COMPLEX / h
+    faccon = max(ctl[_FACCON], _EPS) ** 0.8
+    for i in range(3):
+        for j in range(_N):
+            w[i, j] = _TI[i, 0] * z[0, j] + _TI[i, 1] * z[1, j] + _TI[i, 2] * z[2, j]
+    dw_norm_old = -1.0
+    rate = -1.0
+    converged = False
+    k = 0
+    for k in range(_NEWTON_MAXITER):
+        finite = True
+        for i in range(3):
+            for j in range(_N):
+                yw[j] = y[j] + z[i, j]
+            _fun(t + h * _C[i], yw, f[i], seg, held, table, kc)
+            for j in range(_N):
+                finite = finite and math.isfinite(f[i, j])
+        ctl[_NFEV] += 3
+        if not finite:
+            break
+        for j in range(_N):
+            dw_r[j] = _TI[0, 0] * f[0, j] + _TI[0, 1] * f[1, j] + _TI[0, 2] * f[2, j] - m_real * w[0, j]
+            dw_c[j] = ((_TI_COMPLEX[0] * f[0, j] + _TI_COMPLEX[1] * f[1, j] + _TI_COMPLEX[2] * f[2, j])
+                       - m_complex * (w[1, j] + 1j * w[2, j]))
+        _lu_solve(lu_r, piv_r, dw_r)
+        _lu_solve(lu_c, piv_c, dw_c)
+        s = 0.0
+        for j in range(_N):
+            s += (dw_r[j] / scale[j]) ** 2 + (dw_c[j].real / scale[j]) ** 2 + (dw_c[j].imag / scale[j]) ** 2
+        dw_norm = math.sqrt(s / (3 * _N))
+        if dw_norm_old >= 0.0:
+            rate = dw_norm / dw_norm_old
+        if rate >= 0.0 and (rate >= 1.0 or rate ** (_NEWTON_MAXITER - k) / (1.0 - rate) * dw_norm > tol):
+            break
+        if rate >= 0.0:
+            faccon = rate / (1.0 - rate)
+        for j in range(_N):
+            w[0, j] += dw_r[j]
+            w[1, j] += dw_c[j].real
+            w[2, j] += dw_c[j].imag
+        for i in range(3):
+            for j in range(_N):
+                z[i, j] = _T[i, 0] * w[0, j] + _T[i, 1] * w[1, j] + _T[i, 2] * w[2, j]
+        if dw_norm == 0.0 or faccon * dw_norm < tol:
+            converged = True
+            break
+        dw_norm_old = dw_norm
+    if converged:
+        ctl[_FACCON] = faccon
+    return converged, k + 1, rate
+
+
+@_jit
+def _predict_factor(h_abs, h_abs_old, error_norm, error_norm_old):
+    if error_norm == 0.0:
+        return np.inf
+    if error_norm_old < 0.0 or h_abs_old < 0.0:
+        multiplier = 1.0
+    else:
+        multiplier = h_abs / h_abs_old * (error_norm_old / error_norm) ** 0.25
+    return min(1.0, multiplier) * error_norm ** -0.25
+
+
+@_jit
+def _initial_step(t0, y0, f0, t_bound, max_step, rtol, atol, seg, held, table, kc, ctl, yw, fw):
+    """scipy's select_initial_step for an error estimator of order 3."""
+    span = t_bound - t0
+    d0 = d1 = 0.0
+    for i in range(_N):
+        sc = atol[i] + abs(y0[i]) * rtol
+        d0 += (y0[i] / sc) ** 2
+        d1 += (f0[i] / sc) ** 2
+    d0, d1 = math.sqrt(d0 / _N), math.sqrt(d1 / _N)
+    h0 = 1e-6 if (d0 < 1e-5 or d1 < 1e-5) else 0.01 * d0 / d1
+    h0 = min(h0, span)
+    for i in range(_N):
+        yw[i] = y0[i] + h0 * f0[i]
+    _fun(t0 + h0, yw, fw, seg, held, table, kc)
+    ctl[_NFEV] += 1
+    d2 = 0.0
+    for i in range(_N):
+        sc = atol[i] + abs(y0[i]) * rtol
+        d2 += ((fw[i] - f0[i]) / sc) ** 2
+    d2 = math.sqrt(d2 / _N) / h0
+    if d1 <= 1e-15 and d2 <= 1e-15:
+        h1 = max(1e-6, h0 * 1e-3)
+    else:
+        h1 = (0.01 / max(d1, d2)) ** 0.25
+    return min(100.0 * h0, h1, span, max_step)
+
+
+@_jit
+def _predict(t, h, y, z, flg, t_sol, h_sol, y_old, q, yw):
+    """Newton's initial guess: the last step's collocation polynomial, or zero after a restart."""
+    if flg[_HAVE_SOL]:
+        for i in range(3):
+            _dense(t + h * _C[i], t_sol, h_sol, y_old, q, yw)
+            for j in range(_N):
+                z[i, j] = yw[j] - y[j]
+    else:
+        z[:, :] = 0.0
+
+
+@_jit
+def _radau_step(t, t_b, y, f_cur, seg, held, table, kc, rtol, atol, typ, max_step, newton_tol, ctl, flg,
+                t_sol, h_sol, y_old, q, jac, lu_r, piv_r, lu_c, piv_c, z, y_new, f_new, q_new, wk):
+    """One accepted step from (t, y) towards t_b (scipy's Radau._step_impl).
+
+    On success fills y_new, f_new (derivative there) and q_new (dense output) and returns
+    (True, t_new, h); ctl/flg carry the controller state between steps.
+    """
+    w, fst, yw, fw, err, scale, dw_r, dw_c = wk
+    min_step = 10.0 * abs(np.nextafter(t, np.inf) - t)
+    h_abs = min(ctl[_H], ctl[_H_STAB])
+    if h_abs > max_step:
+        h_abs, ctl[_H_OLD], ctl[_ERR_OLD] = max_step, -1.0, -1.0
+    elif h_abs < min_step:
+        h_abs, ctl[_H_OLD], ctl[_ERR_OLD] = min_step, -1.0, -1.0
+    rejected = False
+    while True:
+        if h_abs < min_step:
+            return False, t, 0.0
+        h_untruncated = h_abs
+        t_new = min(t + h_abs, t_b)
+        h = t_new - t
+        h_abs = h
+        _predict(t, h, y, z, flg, t_sol, h_sol, y_old, q, yw)
+        _scale(y, y, atol, rtol, scale)
+        if h != ctl[_H_LU]:
+            flg[_LU_VALID] = False
+        converged = False
+        n_iter, rate = 0, -1.0
+        while not converged:
+            if not flg[_LU_VALID]:
+                for i in range(_N):
+                    for j in range(_N):
+                        lu_r[i, j] = -jac[i, j]
+                        lu_c[i, j] = -jac[i, j]
+                    lu_r[i, i] += _MU_REAL / h
+                    lu_c[i, i] += _MU_COMPLEX / h
+                _lu_factor(lu_r, piv_r)
+                _lu_factor(lu_c, piv_c)
+                flg[_LU_VALID] = True
+                ctl[_H_LU] = h
+            converged, n_iter, rate = _collocation(t, y, h, z, scale, newton_tol, lu_r, piv_r, lu_c, piv_c,
+                                                   seg, held, table, kc, ctl, w, fst, yw, dw_r, dw_c)
+            if not converged:
+                if flg[_JAC_CURRENT]:
+                    break
+                _num_jac(t, y, f_cur, jac, seg, held, table, kc, typ, ctl, yw, fw)
+                flg[_JAC_CURRENT] = True
+                flg[_LU_VALID] = False
+                _predict(t, h, y, z, flg, t_sol, h_sol, y_old, q, yw)
+        if not converged:
+            h_abs *= 0.5
+            flg[_LU_VALID] = False
+            continue
+        for j in range(_N):
+            y_new[j] = y[j] + z[2, j]
+            fw[j] = (z[0, j] * _E[0] + z[1, j] * _E[1] + z[2, j] * _E[2]) / h  # ZE
+            err[j] = f_cur[j] + fw[j]
+        _lu_solve(lu_r, piv_r, err)
+        _scale(y, y_new, atol, rtol, scale)
+        error_norm = _rms(err, scale)
+        safety = 0.9 * (2 * _NEWTON_MAXITER + 1) / (2 * _NEWTON_MAXITER + n_iter)
+        if rejected and error_norm > 1.0:
+            for j in range(_N):
+                yw[j] = y[j] + err[j]
+            _fun(t, yw, err, seg, held, table, kc)
+            ctl[_NFEV] += 1
+            for j in range(_N):
+                err[j] += fw[j]
+            _lu_solve(lu_r, piv_r, err)
+            error_norm = _rms(err, scale)
+        if error_norm > 1.0:
+            h_abs *= max(_MIN_FACTOR, safety * _predict_factor(h_abs, ctl[_H_OLD], error_norm, ctl[_ERR_OLD]))
+            flg[_LU_VALID] = False
+            rejected = True
+            continue
+        break
+
+    recompute_jac = n_iter > 2 and rate > 1e-3
+    factor = min(_MAX_FACTOR, safety * _predict_factor(h_abs, ctl[_H_OLD], error_norm, ctl[_ERR_OLD]))
+    if not recompute_jac and factor < 1.2:
+        factor = 1.0
+    else:
+        flg[_LU_VALID] = False
+    _fun(t_new, y_new, f_new, seg, held, table, kc)
+    ctl[_NFEV] += 1
+    if recompute_jac:
+        _num_jac(t_new, y_new, f_new, jac, seg, held, table, kc, typ, ctl, yw, fw)
+        flg[_JAC_CURRENT] = True
+    else:
+        flg[_JAC_CURRENT] = False
+    ctl[_H_OLD] = h_abs
+    ctl[_ERR_OLD] = error_norm
+    ctl[_H] = h_abs * factor
+    if t_new == t_b and h < h_untruncated:  # cut short by the knot: keep the step that was due
+        ctl[_H] = max(ctl[_H], h_untruncated)
+    for i in range(_N):
+        for m in range(3):
+            q_new[i, m] = z[0, i] * _P[0, m] + z[1, i] * _P[1, m] + z[2, i] * _P[2, m]
+    return True, t_new, h
+
+
+# -- events and the stop transitions -------------------------------------------------------------
+@_jit
+def _event_value(kind, body, t, y, seg, lower, upper, overlap, table, kc):
+    """Value of one event function: 0 lower stop, 1 upper stop, 2 release (static force), 3 crack."""
+    if kind == 0:
+        return y[2 * body] - lower[body] + _EVENT_EPS * upper[body]
+    if kind == 1:
+        return y[2 * body] - upper[body] - _EVENT_EPS * upper[body]
+    if kind == 2:
+        f_s, f_r = _k_static_forces(seg[1] + seg[2] * (t - seg[0]), y[0], y[2], table, kc)
+        return f_s if body == 0 else f_r
+    return y[0] - overlap
+
+
+@_jit
+def _active_events(mode, overlap, ev_kind, ev_body, ev_dir):
+    """The event functions of the current modes (solver._event_functions); returns their count."""
+    m = 0
+    for body in range(2):
+        if mode[body] == FREE:
+            ev_kind[m], ev_body[m], ev_dir[m] = 0, body, -1.0
+            ev_kind[m + 1], ev_body[m + 1], ev_dir[m + 1] = 1, body, 1.0
+            m += 2
+        else:
+            ev_kind[m], ev_body[m] = 2, body
+            ev_dir[m] = 1.0 if mode[body] == LOWER else -1.0
+            m += 1
+    if overlap > 0.0 and mode[0] == FREE:
+        ev_kind[m], ev_body[m], ev_dir[m] = 3, 0, 0.0
+        m += 1
+    return m
+
+
+@_jit
+def _crossed(g_old, g_new, direction):
+    """scipy's find_active_events for one event."""
+    up = g_old <= 0.0 and g_new >= 0.0
+    down = g_old >= 0.0 and g_new <= 0.0
+    return (up and direction > 0.0) or (down and direction < 0.0) or ((up or down) and direction == 0.0)
+
+
+@_jit
+def _event_root(kind, body, ta, ga, tb, gb, h, y_old, q, seg, lower, upper, overlap, table, kc, yw):
+    """Illinois root of an event function on the dense output of the step [ta, ta + h].
+
+    Returns the bracket end on the far side of the crossing, so that after the transition the
+    event function has its new sign (a released body's force points away from the stop).
+    """
+    if ga == 0.0:
+        return ta
+    t0 = ta
+    a, fa, b, fb = ta, ga, tb, gb
+    side = 0
+    for _ in range(200):
+        if b - a <= 4.0 * _EPS * max(abs(a), abs(b), 1.0):
+            break
+        c = b if fb == fa else (a * fb - b * fa) / (fb - fa)
+        if not (a < c < b):
+            c = 0.5 * (a + b)
+        _dense(c, t0, h, y_old, q, yw)
+        fc = _event_value(kind, body, c, yw, seg, lower, upper, overlap, table, kc)
+        if fc == 0.0:
+            return c
+        if fc * fb > 0.0:
+            b, fb = c, fc
+            if side == -1:
+                fa *= 0.5
+            side = -1
+        else:
+            a, fa = c, fc
+            if side == 1:
+                fb *= 0.5
+            side = 1
+    return b
+
+
+@_jit
+def _push_event(ev_t, ev_c, nev, t, code):
+    if nev == len(ev_t):
+        new_t = np.empty(2 * len(ev_t))
+        new_c = np.empty(2 * len(ev_c), dtype=np.int64)
+        new_t[:nev] = ev_t
+        new_c[:nev] = ev_c
+        ev_t, ev_c = new_t, new_c
+    ev_t[nev] = t
+    ev_c[nev] = code
+    return ev_t, ev_c, nev + 1
+
+
+@_jit
+def _settle(n_rpm, y, t, mode, skip, lower, upper, table, kc, ev_t, ev_c, nev):
+    """solver._Modes.settle: hold a body at a stop while its force pushes into it; log changes."""
+    f_s, f_r = _k_static_forces(n_rpm, y[0], y[2], table, kc)
+    changed = False
+    for body in range(2):
+        if skip[body]:
+            continue
+        force = f_s if body == 0 else f_r
+        x, v = y[2 * body], y[2 * body + 1]
+        at_lower = x <= lower[body] and v <= 0.0
+        at_upper = x >= upper[body] and v >= 0.0
+        old = mode[body]
+        if at_lower and force <= 0.0:
+            new = LOWER
+        elif at_upper and force >= 0.0:
+            new = UPPER
+        else:
+            new = FREE
+        if new != old:
+            mode[body] = new
+            if new == LOWER:
+                kind = _HIT_LOWER
+            elif new == UPPER:
+                kind = _HIT_UPPER
+            else:
+                kind = _LEAVE_LOWER if old == LOWER else _LEAVE_UPPER
+            ev_t, ev_c, nev = _push_event(ev_t, ev_c, nev, t, body * 8 + kind)
+            changed = True
+    return changed, ev_t, ev_c, nev
+
+
+@_jit
+def _transition(y, t, n_rpm, mode, fired, m_ev, ev_kind, ev_body, skip, lower, upper, table, kc,
+                ev_t, ev_c, nev):
+    """solver._at_event: snap bodies that reached a stop, release those whose force reversed, settle."""
+    skip[0] = skip[1] = False
+    for e in range(m_ev):
+        if fired[e]:
+            body = ev_body[e]
+            if ev_kind[e] == 0:
+                y[2 * body], y[2 * body + 1] = lower[body], 0.0
+            elif ev_kind[e] == 1:
+                y[2 * body], y[2 * body + 1] = upper[body], 0.0
+            elif ev_kind[e] == 2:
+                skip[body] = True
+    for e in range(m_ev):
+        if fired[e] and ev_kind[e] == 3:
+            ev_t, ev_c, nev = _push_event(ev_t, ev_c, nev, t, _CRACK_OPEN if y[1] > 0.0 else _CRACK_CLOSE)
+    for body in range(2):
+        if skip[body]:
+            kind = _LEAVE_LOWER if mode[body] == LOWER else _LEAVE_UPPER
+            mode[body] = FREE
+            ev_t, ev_c, nev = _push_event(ev_t, ev_c, nev, t, body * 8 + kind)
+    _, ev_t, ev_c, nev = _settle(n_rpm, y, t, mode, skip, lower, upper, table, kc, ev_t, ev_c, nev)
+    return ev_t, ev_c, nev
+
+
+@_jit
+def _push_step(step_t, step_y, ns, t, y):
+    if ns == len(step_t):
+        new_t = np.empty(2 * len(step_t))
+        new_y = np.empty((2 * len(step_t), _N))
+        new_t[:ns] = step_t
+        new_y[:ns] = step_y
+        step_t, step_y = new_t, new_y
+    step_t[ns] = t
+    for i in range(_N):
+        step_y[ns, i] = y[i]
+    return step_t, step_y, ns + 1
+
+
+@_jit
+def _read_clock():
+    with numba.objmode(now="float64"):
+        now = time.perf_counter()
+    return now
+
+
+# -- the whole run -----------------------------------------------------------------------------
+def _build(kernels_digest: str):
+    """The cached entry points; closures over the kernels' digest so that the cache follows them."""
+
+    @numba.njit(cache=True)
+    def run(kc, table, seg_t0, seg_t1, seg_n0, seg_n1, grid, rtol, atol, typ, lower, upper, overlap,
+            max_step, wall_limit_s, max_events, max_zero_restarts):
+        """Integrate all segments; returns grid states, steps, events, status and counters."""
+        _ = kernels_digest  # noqa: F841  (part of the cache key, see _build)
+        n_grid = len(grid)
+        out = np.full((n_grid, _N), np.nan)
+        y, y_new, y_old, f_cur, f_new = np.zeros(_N), np.zeros(_N), np.zeros(_N), np.zeros(_N), np.zeros(_N)
+        jac = np.zeros((_N, _N))
+        lu_r, lu_c = np.zeros((_N, _N)), np.zeros((_N, _N), dtype=np.complex128)
+        piv_r, piv_c = np.zeros(_N, dtype=np.int64), np.zeros(_N, dtype=np.int64)
+        z = np.zeros((3, _N))
+        q, q_new = np.zeros((_N, 3)), np.zeros((_N, 3))
+        wk = (np.zeros((3, _N)), np.zeros((3, _N)), np.zeros(_N), np.zeros(_N), np.zeros(_N), np.zeros(_N),
+              np.zeros(_N), np.zeros(_N, dtype=np.complex128))
+        yw = np.zeros(_N)
+        seg = np.zeros(3)
+        held = np.zeros(2, dtype=np.bool_)
+        mode = np.zeros(2, dtype=np.int64)
+        skip = np.zeros(2, dtype=np.bool_)
+        ev_kind, ev_body = np.zeros(5, dtype=np.int64), np.zeros(5, dtype=np.int64)
+        ev_dir, g_old, g_new = np.zeros(5), np.zeros(5), np.zeros(5)
+        fired = np.zeros(5, dtype=np.bool_)
+        step_t, step_y = np.empty(1024), np.empty((1024, _N))
+        step_t, step_y, ns = _push_step(step_t, step_y, 0, 0.0, y)
+        ev_t, ev_c = np.empty(64), np.empty(64, dtype=np.int64)
+        nev = 0
+        ctl = np.zeros(8)
+        ctl[_H], ctl[_H_STAB], ctl[_FACCON] = -1.0, np.inf, 1.0
+        flg = np.zeros(3, dtype=np.bool_)
+
+        newton_tol = max(10.0 * _EPS / rtol, min(0.03, rtol ** 0.5))
+        status, t_stop = 0, 0.0
+        nsteps = n_restarts = zero_runs = 0
+        wall0 = _read_clock() if wall_limit_s > 0.0 else 0.0
+        gi = 0
+        nseg = len(seg_t0)
+        _, ev_t, ev_c, nev = _settle(seg_n0[0], y, 0.0, mode, skip, lower, upper, table, kc, ev_t, ev_c, nev)
+        need_jac = True
+        h_first = -1.0
+        t_sol = h_sol = 0.0
+
+        for s in range(nseg):
+            t_a, t_b = seg_t0[s], seg_t1[s]
+            seg[0], seg[1], seg[2] = t_a, seg_n0[s], (seg_n1[s] - seg_n0[s]) / (t_b - t_a)
+            skip[0] = skip[1] = False
+            changed, ev_t, ev_c, nev = _settle(seg_n0[s], y, t_a, mode, skip, lower, upper, table, kc,
+                                               ev_t, ev_c, nev)
+            need_jac = need_jac or changed or (s > 0 and seg_n0[s] != seg_n1[s - 1])
+            # a knot kinks the speed and starts a short transient: begin near the step that the
+            # last knot needed instead of shrinking the carried-over step by rejections
+            if h_first > 0.0:
+                ctl[_H] = min(ctl[_H], _KNOT_GROWTH * h_first)
+            h_first = -1.0
+            t = t_a
+            t_restart = t_a
+            fresh = True
+            while t < t_b:
+                held[0], held[1] = mode[0] != FREE, mode[1] != FREE
+                if fresh:  # (re)start: derivative, Jacobian if the modes changed, event values
+                    _fun(t, y, f_cur, seg, held, table, kc)
+                    ctl[_NFEV] += 1
+                    if need_jac:
+                        _num_jac(t, y, f_cur, jac, seg, held, table, kc, typ, ctl, yw, wk[3])
+                        need_jac = False
+                        flg[_JAC_CURRENT] = True
+                        flg[_LU_VALID] = False
+                    if ctl[_H] <= 0.0:
+                        ctl[_H] = _initial_step(t, y, f_cur, t_b, max_step, rtol, atol, seg, held, table, kc,
+                                                ctl, yw, wk[3])
+                    m_ev = _active_events(mode, overlap, ev_kind, ev_body, ev_dir)
+                    for e in range(m_ev):
+                        g_old[e] = _event_value(ev_kind[e], ev_body[e], t, y, seg, lower, upper, overlap,
+                                                table, kc)
+                    ctl[_H_OLD] = ctl[_ERR_OLD] = -1.0
+                    flg[_HAVE_SOL] = False
+                    fresh = False
+                elif t - ctl[_T_JAC] > _JAC_MAX_AGE_S:  # a stale Jacobian could hide an unstable mode
+                    _num_jac(t, y, f_cur, jac, seg, held, table, kc, typ, ctl, yw, wk[3])
+                    flg[_JAC_CURRENT] = True
+                    flg[_LU_VALID] = False
+
+                ok, t_new, h = _radau_step(t, t_b, y, f_cur, seg, held, table, kc, rtol, atol, typ, max_step,
+                                           newton_tol, ctl, flg, t_sol, h_sol, y_old, q, jac, lu_r, piv_r,
+                                           lu_c, piv_c, z, y_new, f_new, q_new, wk)
+                if not ok:
+                    status, t_stop = -1, t
+                    break
+                nsteps += 1
+                if h_first < 0.0:
+                    h_first = h
+
+                # events in (t, t_new]: the earliest root; every event crossed by then fires
+                t_end = t_new
+                crossing = False
+                for e in range(m_ev):
+                    g_new[e] = _event_value(ev_kind[e], ev_body[e], t_new, y_new, seg, lower, upper, overlap,
+                                            table, kc)
+                    if _crossed(g_old[e], g_new[e], ev_dir[e]):
+                        crossing = True
+                        t_end = min(t_end, _event_root(ev_kind[e], ev_body[e], t, g_old[e], t_new, g_new[e], h,
+                                                       y, q_new, seg, lower, upper, overlap, table, kc, yw))
+                event = False
+                if crossing:
+                    _dense(t_end, t, h, y, q_new, y_new)  # y_new: the state at the event
+                    for e in range(m_ev):
+                        g = _event_value(ev_kind[e], ev_body[e], t_end, y_new, seg, lower, upper, overlap,
+                                         table, kc)
+                        fired[e] = _crossed(g_old[e], g, ev_dir[e])
+                        event = event or fired[e]
+
+                # outputs on the grid and the accepted step
+                last = s == nseg - 1 and not event and t_end >= t_b
+                while gi < n_grid and (grid[gi] < t_end or (last and grid[gi] <= t_end)):
+                    if grid[gi] >= t:
+                        _dense(grid[gi], t, h, y, q_new, yw)
+                        out[gi, :] = yw
+                    gi += 1
+                step_t, step_y, ns = _push_step(step_t, step_y, ns, t_end, y_new)
+
+                if event:
+                    zero_runs = zero_runs + 1 if t_end - t_restart <= 1e-12 * max(1.0, t_b) else 0
+                    n_restarts += 1
+                    if zero_runs > max_zero_restarts or n_restarts > max_events:
+                        status, t_stop = -3, t_end
+                        break
+                    y[:] = y_new
+                    ev_t, ev_c, nev = _transition(y, t_end, seg[1] + seg[2] * (t_end - seg[0]), mode, fired, m_ev,
+                                                  ev_kind, ev_body, skip, lower, upper, table, kc, ev_t, ev_c, nev)
+                    t = t_restart = t_end
+                    fresh = need_jac = True
+                else:
+                    y_old[:] = y
+                    y[:] = y_new
+                    f_cur[:] = f_new
+                    q[:, :] = q_new
+                    g_old[:m_ev] = g_new[:m_ev]
+                    t_sol, h_sol = t, h
+                    flg[_HAVE_SOL] = True
+                    t = t_new
+                if wall_limit_s > 0.0 and nsteps % _WALL_CHECK_STEPS == 0 and _read_clock() - wall0 > wall_limit_s:
+                    status, t_stop = -2, t
+                    break
+            if status != 0:
+                break
+        if status == 0:  # the run ended on an event at its last instant: the state after it
+            while gi < n_grid:
+                out[gi, :] = y
+                gi += 1
+        return (out, step_t[:ns].copy(), step_y[:ns].copy(), ev_t[:nev].copy(), ev_c[:nev].copy(), status,
+                t_stop, nsteps, int(ctl[_NFEV]))
+
+    @numba.njit(cache=True)
+    def points(kc, table, speed_rpm, states):
+        """Kernel operating points (Q_p, Q_c, Q_e, P_g, P1, dP_o, h, e) of each row; NaN rows stay NaN."""
+        _ = kernels_digest  # noqa: F841
+        n = len(speed_rpm)
+        res = np.full((n, 8), np.nan)
+        for i in range(n):
+            if math.isfinite(speed_rpm[i]) and math.isfinite(states[i, 0]) and math.isfinite(states[i, 2]):
+                r = _k_operating_point(speed_rpm[i], states[i, 0], states[i, 2], table, kc)
+                for j in range(8):
+                    res[i, j] = r[j]
+        return res
+
+    return run, points
+
+
+_run, _points = _build(KERNELS_DIGEST)
+
+
+def _segments(profile: SpeedProfile):
+    seg = np.array(list(profile.segments()), dtype=float).reshape(-1, 4)
+    return tuple(np.ascontiguousarray(seg[:, i]) for i in range(4))
+
+
+def _constants(system: PumpSystem) -> kernels.Constants:
+    """The kernel constants as floats throughout (one compiled signature for every pump)."""
+    return kernels.Constants(*(float(v) for v in system.constants))
+
+
+def operating_points(system: PumpSystem, engine_speed_rpm, states) -> OperatingPoint:
+    """:meth:`PumpSystem.operating_point` of each row of states (n x 4), from the compiled kernels.
+
+    Agrees with the vectorised version to rounding (the same equations; the control-flow Newton
+    stops per point instead of when all points have converged).
+    """
+    speed = np.array(np.broadcast_to(np.asarray(engine_speed_rpm, dtype=float), (len(states),)))
+    r = _points(_constants(system), np.asarray(system.table, dtype=float), speed,
+                np.ascontiguousarray(np.asarray(states, dtype=float).reshape(-1, 4)))
+    qp, qc, qe, pg, p1, dpo, h, e = r.T
+    return OperatingPoint(engine_speed_rpm=speed, pump_flow_m3s=qp, engine_flow_m3s=qe, control_flow_m3s=qc,
+                          gallery_pressure_pa=pg, outlet_pressure_pa=p1, spring_chamber_pressure_pa=p1 - dpo,
+                          orifice_dp_pa=dpo, valve_opening_m=h, eccentricity_m=e)
+
+
+def integrate_fast(system: PumpSystem, profile: SpeedProfile, output_rate_hz: float = 10.0,
+                   options: SolverOptions | None = None) -> Trajectory:
+    """Integrate like :func:`model.solver.integrate` (same inputs, stop semantics and Trajectory), compiled.
+
+    ``options`` defaults to :data:`DEFAULT_OPTIONS`; ``method`` is ignored (always Radau IIA(5));
+    ``rtol``, ``atol_pu``, ``max_step_s``, ``wall_time_limit_s``, ``max_events`` and
+    ``max_zero_length_restarts`` mean what they mean there (velocity errors weighted as in the
+    module docstring).
+    """
+    wall0 = time.perf_counter()
+    options = DEFAULT_OPTIONS if options is None else options
+    grid = output_grid(profile.duration_s, output_rate_hz)
+    seg_t0, seg_t1, seg_n0, seg_n1 = _segments(profile)
+    atol = _atol(system, options.atol_pu)
+    rtol = max(float(options.rtol), 1000.0 * _EPS)  # scipy's floor for Radau
+    typ = _atol(system, 1.0)
+    wall = -1.0 if options.wall_time_limit_s is None else float(options.wall_time_limit_s)
+    out, step_t, step_y, ev_t, ev_c, status, t_stop, nsteps, nfev = _run(
+        _constants(system), np.asarray(system.table, dtype=float), seg_t0, seg_t1, seg_n0, seg_n1, grid, rtol,
+        atol, typ, np.asarray(system.lower, dtype=float), np.asarray(system.upper, dtype=float),
+        float(system.pump.spool.overlap), float(options.max_step_s), wall, int(options.max_events),
+        int(options.max_zero_length_restarts))
+    status = int(status)
+    if status == STATUS_OK:
+        message = "ok"
+    elif status == STATUS_FAILED:
+        message = f"integration failed at t={t_stop:.6g} s: required step size is less than spacing between numbers"
+    elif status == STATUS_TIMEOUT:
+        message = f"wall-time limit {options.wall_time_limit_s:g} s reached at t={t_stop:.6g} s"
+    else:
+        message = f"too many stop events near t={t_stop:.6g} s"
+    return Trajectory(time_s=grid, states=out, step_time_s=step_t, step_states=step_y,
+                      events=[(float(t), EVENT_NAMES[int(c)]) for t, c in zip(ev_t, ev_c)],
+                      success=status == STATUS_OK, status=status, message=message, nsteps=int(nsteps),
+                      nfev=int(nfev), wall_time_s=time.perf_counter() - wall0,
+                      grid_operating_point=operating_points(system, profile.speed(grid), out),
+                      step_operating_point=operating_points(system, profile.speed(step_t), step_y))

@@ -1,0 +1,262 @@
+"""Tests of model/fast.py, the compiled Radau IIA(5) integrator with end stops and knots as events.
+
+Where the expected values come from: numpy/LAPACK for the small linear algebra and the
+eigenvalues; the vectorised :meth:`PumpSystem.operating_point` for the compiled kernels (the same
+equations, so agreement to rounding); the reference solver (:func:`model.solver.integrate` at
+rtol 1e-9, an independent scipy implementation of the same stop semantics) for the event
+sequence and the trajectory; the definition of a saturated integrator (model-spec §2) for what a
+held body does.  The run-by-run accuracy over a whole sample is in
+``tests/integration/test_fast_accuracy.py``.
+"""
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+
+from model import fast
+from model.params import with_overrides
+from model.profiles import load_table, ramp, steps, table
+from model.simulate import Scenario, simulate
+from model.solver import (STATUS_CHATTER, STATUS_FAILED, STATUS_OK, STATUS_TIMEOUT, SolverOptions, integrate,
+                          output_grid)
+from model.system import PumpSystem
+
+TIGHT = SolverOptions(rtol=1e-9, atol_pu=1e-12)
+# through the regulation onset and back, with speed jumps at the knots: both stops of the spool
+# and the lower stop of the ring are hit and left (12 events)
+JUMPS = steps([0, 1, 2, 3], [1500, 2500, 1500, 2500], 4)
+
+
+@pytest.fixture(scope="module")
+def jumps(reference_system):
+    return (integrate(reference_system, JUMPS, 100.0, TIGHT), fast.integrate_fast(reference_system, JUMPS, 100.0))
+
+
+@pytest.fixture(scope="module")
+def dyno(reference_system):
+    return fast.integrate_fast(reference_system, load_table(fast_profile_path()), 10.0)
+
+
+def fast_profile_path():
+    from pathlib import Path
+
+    return Path(__file__).resolve().parents[2] / "configs" / "profiles" / "dyno_like_speed.csv"
+
+
+def thesis_damping(pump):
+    """b_s and b_r from eq 2.14 (model-spec §3: a 200-250 Hz limit cycle)."""
+    return with_overrides(pump, {"spool.damping": None, "ring.damping": None})
+
+
+# -- building blocks ---------------------------------------------------------------------------
+@pytest.mark.parametrize("dtype", [np.float64, np.complex128])
+def test_lu_solves_like_numpy(dtype):
+    rng = np.random.default_rng(3)
+    for _ in range(50):
+        a = rng.normal(size=(4, 4)) * 10.0 ** rng.integers(-3, 6, size=(4, 4))
+        if dtype is np.complex128:
+            a = a + 1j * rng.normal(size=(4, 4)) * 10.0 ** rng.integers(-3, 6, size=(4, 4))
+        b = rng.normal(size=4).astype(dtype)
+        lu, piv, x = a.astype(dtype), np.zeros(4, dtype=np.int64), b.copy()
+        fast._lu_factor(lu, piv)
+        fast._lu_solve(lu, piv, x)
+        np.testing.assert_allclose(a @ x, b, rtol=1e-9, atol=1e-9 * np.abs(a).max() * np.abs(x).max())
+
+
+def test_stability_cap_is_half_over_the_largest_unstable_eigenvalue():
+    """Expected: 0.5 / |lambda| over eigenvalues with Re > 0 (numpy.linalg.eigvals); inf if none."""
+    rng = np.random.default_rng(1)
+    for trial in range(400):
+        jac = rng.normal(size=(4, 4)) * rng.choice([1.0, 1e2, 1e4], size=(4, 4))
+        held = np.array([trial % 4 == 1, trial % 4 == 2]) if trial % 4 != 3 else np.array([True, True])
+        for body in (0, 1):
+            if held[body]:
+                jac[2 * body:2 * body + 2] = 0.0  # a held body's derivatives are identically zero
+        lam = np.linalg.eigvals(jac)
+        unstable = [abs(x) for x in lam if x.real > 1e-9 * abs(x)]
+        expected = fast._STAB_CAP / max(unstable) if unstable else np.inf
+        assert fast._stability_cap(jac, held) == pytest.approx(expected, rel=1e-6)
+
+
+def test_compiled_operating_points_match_vectorised(reference_system):
+    rng = np.random.default_rng(5)
+    n = 400
+    states = np.column_stack([rng.uniform(0, 1, n) * reference_system.upper[0], np.zeros(n),
+                              rng.uniform(0, 1, n) * reference_system.upper[1], np.zeros(n)])
+    states[:50, 0] = 0.0  # spool shut: no control flow
+    speed = rng.uniform(0.0, 4000.0, n)
+    got = fast.operating_points(reference_system, speed, states)
+    want = reference_system.operating_point(speed, states[:, 0], states[:, 2])
+    for name in want.__dataclass_fields__:
+        np.testing.assert_allclose(getattr(got, name), getattr(want, name), rtol=1e-12, atol=1e-18, err_msg=name)
+
+
+def test_operating_points_of_unreached_states_are_nan(reference_system):
+    states = np.full((3, 4), np.nan)
+    op = fast.operating_points(reference_system, np.full(3, 2000.0), states)
+    assert np.isnan(op.gallery_pressure_pa).all()
+
+
+# -- stop semantics against the reference solver -----------------------------------------------------
+def test_event_sequence_matches_reference(jumps):
+    ref, got = jumps
+    assert [n for _, n in got.events] == [n for _, n in ref.events]
+    assert len(got.events) == 12
+    # at the default tolerance (rtol 1e-4) event times agree to a few microseconds
+    np.testing.assert_allclose([t for t, _ in got.events], [t for t, _ in ref.events], atol=1e-5, rtol=0)
+
+
+def test_trajectory_matches_reference(jumps, reference_system):
+    ref, got = jumps
+    stroke = np.repeat(reference_system.upper, 2)
+    err = np.abs(got.states - ref.states) / stroke
+    assert err[:, [0, 2]].max() < 1e-4  # positions per stroke
+
+
+def _held_intervals(traj, body_name, end_s):
+    """(start, end) of the intervals between '<body> hits ...' and the next '<body> leaves ...'."""
+    out, start = [], None
+    for t, name in traj.events:
+        if name.startswith(body_name + " hits"):
+            start = (t, "upper" if "upper" in name else "lower")
+        elif name.startswith(body_name + " leaves") and start is not None:
+            out.append((start[0], t, start[1]))
+            start = None
+    if start is not None:
+        out.append((start[0], end_s, start[1]))
+    return out
+
+
+@pytest.mark.parametrize("body", [0, 1])
+def test_held_body_sits_exactly_on_its_stop_with_zero_velocity(jumps, reference_system, body):
+    """Saturated integrator: while held, x is the stop value and v is 0, exactly (not nearly)."""
+    _, got = jumps
+    name = ("spool", "ring")[body]
+    n_checked = 0
+    for t0, t1, which in _held_intervals(got, name, JUMPS.duration_s):
+        stop = reference_system.upper[body] if which == "upper" else reference_system.lower[body]
+        for t, y in ((got.time_s, got.states), (got.step_time_s, got.step_states)):
+            inside = (t > t0) & (t < t1)
+            assert np.all(y[inside, 2 * body] == stop) and np.all(y[inside, 2 * body + 1] == 0.0)
+            n_checked += inside.sum()
+    assert n_checked > 100
+
+
+def test_no_body_passes_a_stop(dyno, reference_system):
+    """Event location on the dense output, not clipping: positions never leave [stop - 1e-9 strokes]."""
+    for y in (dyno.states, dyno.step_states):
+        for body in (0, 1):
+            x, stroke = y[:, 2 * body], reference_system.upper[body]
+            assert x.min() >= reference_system.lower[body] - 1e-9 * stroke
+            assert x.max() <= reference_system.upper[body] + 1e-9 * stroke
+
+
+def test_release_happens_where_the_static_force_reverses(jumps, reference_system):
+    """At every 'leaves ... stop' event the held body's static force is zero (to the root's precision)."""
+    _, got = jumps
+    k = 0
+    for t, name in got.events:
+        if " leaves " not in name or t in (1.0, 3.0):  # at a speed jump the force jumps through zero
+            continue
+        body = 0 if name.startswith("spool") else 1
+        i = np.flatnonzero(got.step_time_s == t)[0]
+        y = got.step_states[i]
+        force = reference_system.static_forces(JUMPS.speed(t), y[0], y[2])[body]
+        sign = 1.0 if "lower" in name else -1.0
+        assert sign * force >= -1e-9 and abs(force) < 1e-6  # [N]; preloads are ~30-70 N
+        k += 1
+    assert k >= 4
+
+
+def test_every_profile_knot_ends_a_step(dyno):
+    knots = load_table(fast_profile_path()).times_s
+    assert np.isin(knots, dyno.step_time_s).all()
+
+
+def test_large_steps_while_quasi_static(dyno, reference_system):
+    """The reference needs ~13 000 steps on the dyno cycle (601 knots) and ~100 on the thesis ramp (rtol 1e-6)."""
+    assert dyno.nsteps < 5000
+    assert fast.integrate_fast(reference_system, ramp(700, 4000, 600), 10.0).nsteps < 100
+
+
+def test_grid_is_the_reference_output_grid(dyno):
+    np.testing.assert_array_equal(dyno.time_s, output_grid(600.0, 10.0))
+    assert np.isfinite(dyno.states).all()
+
+
+# -- the unstable loop -----------------------------------------------------------------------------
+@pytest.mark.parametrize("rtol", [1e-3, 1e-4])
+def test_thesis_damping_develops_its_limit_cycle_even_at_loose_tolerance(reference_pump, rtol):
+    """Spec §3: eq 2.14 damping is unstable (200-250 Hz, both bodies hitting their stops).
+
+    An L-stable method with large steps would glide along the unstable equilibrium (it did at
+    rtol 1e-3 before the stability cap); the cap forces the growth to be resolved.
+    """
+    result = simulate(thesis_damping(reference_pump), Scenario(ramp(1700, 2300, 3)), solver="fast",
+                      options=SolverOptions(rtol=rtol, atol_pu=1e-6))
+    assert result.metrics["oscillating"] is True
+    assert result.metrics["ripple_pa"] > 0.2 * reference_pump.per_unit.pressure
+    assert sum(" hits " in name for _, name in result.events) > 100
+
+
+# -- status, options, determinism, cache --------------------------------------------------------------
+def test_status_codes(reference_system, reference_pump):
+    osc = PumpSystem(thesis_damping(reference_pump))
+    timeout = fast.integrate_fast(osc, ramp(2000, 2500, 600), 10.0, SolverOptions(wall_time_limit_s=0.05))
+    assert timeout.status == STATUS_TIMEOUT and not timeout.success and "wall-time limit" in timeout.message
+    chatter = fast.integrate_fast(reference_system, JUMPS, 10.0, SolverOptions(max_events=5))
+    assert chatter.status == STATUS_CHATTER and "too many stop events" in chatter.message
+    # an absurd speed overflows the circuit laws to inf/nan: Newton fails down to the smallest step,
+    # as the reference does at the same time (t = 1 s)
+    absurd = table([0, 1, 2], [1000, 1000, 1e300])
+    failed = fast.integrate_fast(reference_system, absurd, 10.0)
+    assert failed.status == STATUS_FAILED and not failed.success and "t=1 s" in failed.message
+    assert fast.integrate_fast(reference_system, JUMPS, 10.0).status == STATUS_OK
+
+
+def test_simulate_reports_fast_failures_as_data(reference_pump):
+    result = simulate(thesis_damping(reference_pump), Scenario(ramp(2000, 2500, 600)), solver="fast",
+                      wall_time_limit_s=0.05)
+    assert result.status == "timeout" and not result.success and np.isnan(result.metrics["ripple_pa"])
+
+
+def test_simulate_uses_the_fast_default_options(reference_pump, reference_system):
+    prof = ramp(1500, 2500, 20)
+    direct = fast.integrate_fast(reference_system, prof, 10.0, fast.DEFAULT_OPTIONS)
+    assert simulate(reference_pump, Scenario(prof), solver="fast").steps == direct.nsteps
+
+
+def test_results_are_bitwise_deterministic(reference_system):
+    a = fast.integrate_fast(reference_system, JUMPS, 10.0)
+    b = fast.integrate_fast(reference_system, JUMPS, 10.0)
+    np.testing.assert_array_equal(a.states, b.states)
+    np.testing.assert_array_equal(a.step_states, b.step_states)
+    assert a.events == b.events
+
+
+def test_a_second_process_loads_the_compiled_code_from_the_cache(reference_system):
+    """cache=True: after this process compiled (or loaded) the integrator, a fresh one must not compile."""
+    fast.integrate_fast(reference_system, JUMPS, 10.0)
+    script = textwrap.dedent("""
+        from model import fast
+        from model.params import load_pump
+        from model.profiles import ramp
+        from model.system import PumpSystem
+        system = PumpSystem(load_pump("configs/pumps/reference.yaml"))
+        fast.integrate_fast(system, ramp(700, 4000, 60), 10.0)
+        print(sum(fast._run.stats.cache_misses.values()), sum(fast._run.stats.cache_hits.values()),
+              sum(fast._points.stats.cache_misses.values()))
+    """)
+    from pathlib import Path
+
+    repo = Path(__file__).resolve().parents[2]
+    done = subprocess.run([sys.executable, "-c", script], cwd=repo, capture_output=True, text=True, timeout=120,
+                          env={**os.environ})
+    assert done.returncode == 0, done.stderr
+    misses, hits, point_misses = map(int, done.stdout.split()[-3:])
+    assert (misses, hits, point_misses) == (0, 1, 0)
