@@ -16,5 +16,5 @@ factors:
 design: {name: latin_hypercube, samples: 256}
 seed: 20130601
 jobs: -1
-solver: reference
+solver: fast                 # compiled solver (model/fast.py); tested within 0.5 % pu of the reference
 timeout_s: 300
