@@ -59,9 +59,9 @@ def _ripple(t, p, regulating):
     if not regulating.any():
         return 0.0
     t, p = t[regulating], p[regulating]
-    bins = np.floor(t / _RIPPLE_WINDOW_S).astype(np.int64)
-    frame = pd.DataFrame({"b": bins, "p": p}).groupby("b")["p"]
-    return float((frame.max() - frame.min()).max())
+    bins = np.floor(t / _RIPPLE_WINDOW_S).astype(np.int64)       # t is increasing: bins are runs
+    starts = np.concatenate(([0], np.flatnonzero(np.diff(bins)) + 1))
+    return float(np.max(np.maximum.reduceat(p, starts) - np.minimum.reduceat(p, starts)))
 
 
 def _overshoot(step_times, t, p):
