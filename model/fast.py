@@ -23,7 +23,12 @@ call per run:
     glide along an unstable equilibrium instead of developing its limit cycle (it does, at
     rtol 1e-3, for the thesis damping);
   - *knots*: the first step after a knot starts at ``_KNOT_GROWTH`` x the first step the
-    previous knot needed instead of being shrunk there by rejections.
+    previous knot needed instead of being shrunk there by rejections;
+  - *dense output*: no step is longer than ``_MAX_STEP_S``.  The error control holds at the
+    step ends; the 10 Hz outputs and the event search use the cubic collocation polynomial
+    between them.  Right after the spool cracks, its opening grows like a fractional power of
+    time, which a cubic over a 10 s step of the thesis ramp misses by 4 % of d_h while both step
+    ends are within tolerance.
 
 * **End stops** -- saturated integrators exactly as in :mod:`model.solver`: a free body whose
   position crosses a stop (by 1e-12 strokes), or a held body whose static force reverses, is an
@@ -64,9 +69,9 @@ from .system import OperatingPoint, PumpSystem
 
 __all__ = ["integrate_fast", "operating_points", "DEFAULT_OPTIONS", "EVENT_NAMES", "KERNELS_DIGEST"]
 
-# Tolerances used when no options are given: the fast solver's accuracy target is 0.5 % of the
-# per-unit outputs; on the reference pump these give ~2e-4 pu (tests/integration/test_fast_accuracy.py).
-DEFAULT_OPTIONS = SolverOptions(rtol=1e-5, atol_pu=1e-7)
+# Tolerances used when no options are given, sized to the 0.5 % pu accuracy target: over the
+# 202 runs of tests/integration/test_fast_accuracy.py the largest error is ~1e-3 pu.
+DEFAULT_OPTIONS = SolverOptions(rtol=1e-4, atol_pu=1e-6)
 
 _WALL_CHECK_STEPS = 2000  # read the wall clock every this many accepted steps
 _EVENT_EPS = 1e-12        # stop events fire 1e-12 strokes beyond the stop, as in solver.py
@@ -74,6 +79,7 @@ _VELOCITY_RATE = 1e3      # [1/s] velocity tolerance >= position tolerance per m
 _STAB_CAP = 0.5           # h*|lambda| limit for unstable modes
 _JAC_MAX_AGE_S = 0.5      # refresh the Jacobian (and the stability check) at least this often
 _KNOT_GROWTH = 2.0
+_MAX_STEP_S = 2.0         # bounds the span of one dense-output polynomial (see the docstring)
 
 # event codes: body * 8 + kind
 _HIT_LOWER, _HIT_UPPER, _LEAVE_LOWER, _LEAVE_UPPER, _CRACK_OPEN, _CRACK_CLOSE = range(6)
@@ -859,9 +865,9 @@ def integrate_fast(system: PumpSystem, profile: SpeedProfile, output_rate_hz: fl
     """Integrate like :func:`model.solver.integrate` (same inputs, stop semantics and Trajectory), compiled.
 
     ``options`` defaults to :data:`DEFAULT_OPTIONS`; ``method`` is ignored (always Radau IIA(5));
-    ``rtol``, ``atol_pu``, ``max_step_s``, ``wall_time_limit_s``, ``max_events`` and
-    ``max_zero_length_restarts`` mean what they mean there (velocity errors weighted as in the
-    module docstring).
+    ``rtol``, ``atol_pu``, ``max_step_s`` (at most ``_MAX_STEP_S``), ``wall_time_limit_s``,
+    ``max_events`` and ``max_zero_length_restarts`` mean what they mean there (velocity errors
+    weighted as in the module docstring).
     """
     wall0 = time.perf_counter()
     options = DEFAULT_OPTIONS if options is None else options
@@ -874,8 +880,8 @@ def integrate_fast(system: PumpSystem, profile: SpeedProfile, output_rate_hz: fl
     out, step_t, step_y, ev_t, ev_c, status, t_stop, nsteps, nfev = _run(
         _constants(system), np.asarray(system.table, dtype=float), seg_t0, seg_t1, seg_n0, seg_n1, grid, rtol,
         atol, typ, np.asarray(system.lower, dtype=float), np.asarray(system.upper, dtype=float),
-        float(system.pump.spool.overlap), float(options.max_step_s), wall, int(options.max_events),
-        int(options.max_zero_length_restarts))
+        float(system.pump.spool.overlap), min(float(options.max_step_s), _MAX_STEP_S), wall,
+        int(options.max_events), int(options.max_zero_length_restarts))
     status = int(status)
     if status == STATUS_OK:
         message = "ok"

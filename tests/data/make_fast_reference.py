@@ -2,7 +2,10 @@
 
 Writes ``tests/data/fast_reference.npz``.  Run from the repository root::
 
-    python tests/data/make_fast_reference.py --jobs 2        # about an hour on 2 cores
+    python tests/data/make_fast_reference.py --jobs 2        # about 1.5 h on 2 cores
+
+Finished runs are kept one file each under ``--parts`` (default: the temp folder), so an
+interrupted generation resumes where it stopped.
 
 **Cases** (202 runs): the reference pump (``configs/pumps/reference.yaml``) and a 100-point Latin
 hypercube around it (``scipy.stats.qmc.LatinHypercube(d=8, seed=SEED)``, no scrambling options
@@ -43,7 +46,9 @@ import argparse
 import hashlib
 import json
 import lzma
+import pickle
 import sys
+import tempfile
 import time
 from multiprocessing import get_context
 from pathlib import Path
@@ -224,18 +229,23 @@ def main(argv=None) -> None:
     parser.add_argument("--only", type=str, default=None,
                         help="comma-separated design:profile pairs to run and print (no file written)")
     parser.add_argument("--out", type=Path, default=OUT)
+    parser.add_argument("--parts", type=Path, default=Path(tempfile.gettempdir()) / "fast_reference_parts",
+                        help="one file per finished run, so an interrupted generation resumes")
     args = parser.parse_args(argv)
     todo = cases()
     if args.only:
         todo = [(int(d), p) for d, p in (item.split(":") for item in args.only.split(","))]
+    args.parts.mkdir(parents=True, exist_ok=True)
+    results = [r for r in map(lambda c: _load_part(args.parts, c), todo) if r is not None]
+    done = {(r["design"], r["profile"]) for r in results}
+    print(f"{len(done)} run(s) already in {args.parts}", flush=True)
     ctx = get_context("spawn")
     wall0 = time.perf_counter()
-    results = []
     with ctx.Pool(args.jobs, maxtasksperchild=8) as pool:
-        # slowest first (the limit-cycle runs are the long ones; we do not know them in advance,
-        # so the dyno runs, which are slower than the ramps, go first)
-        order = sorted(todo, key=lambda c: c[1] != "dyno")
+        # the dyno runs, slower than the ramps, first
+        order = sorted((c for c in todo if c not in done), key=lambda c: c[1] != "dyno")
         for res in pool.imap_unordered(run_case, order):
+            _save_part(args.parts, res)
             results.append(res)
             print(f"{len(results):3d}/{len(todo)} design {res['design']:3d} {res['profile']:4s} "
                   f"t_end {res['t_end']:6.1f} lc {res['lc_start']:6.1f} {res['status']:9s} "
@@ -245,6 +255,22 @@ def main(argv=None) -> None:
     if args.only:
         return
     save(results, args.out)
+
+
+def _part_path(folder: Path, case: tuple[int, str]) -> Path:
+    return folder / f"{case[0]}_{case[1]}.pickle"
+
+
+def _save_part(folder: Path, res: dict) -> None:
+    path = _part_path(folder, (res["design"], res["profile"]))
+    tmp = path.with_suffix(".tmp")
+    tmp.write_bytes(pickle.dumps(res))
+    tmp.replace(path)
+
+
+def _load_part(folder: Path, case: tuple[int, str]) -> dict | None:
+    path = _part_path(folder, case)
+    return pickle.loads(path.read_bytes()) if path.is_file() else None
 
 
 def save(results: list[dict], path: Path) -> None:

@@ -179,9 +179,12 @@ def test_every_profile_knot_ends_a_step(dyno):
 
 
 def test_large_steps_while_quasi_static(dyno, reference_system):
-    """The reference needs ~13 000 steps on the dyno cycle (601 knots) and ~100 on the thesis ramp (rtol 1e-6)."""
-    assert dyno.nsteps < 5000
-    assert fast.integrate_fast(reference_system, ramp(700, 4000, 600), 10.0).nsteps < 100
+    """The reference needs ~13 000 steps on the dyno cycle (rtol 1e-6); the fast solver's steps are
+    bounded by the 601 knots there and by the 2 s dense-output cap on the thesis ramp."""
+    assert dyno.nsteps < 2500
+    ramp_run = fast.integrate_fast(reference_system, ramp(700, 4000, 600), 10.0)
+    assert ramp_run.nsteps < 600 / fast._MAX_STEP_S + 100
+    assert np.diff(ramp_run.step_time_s).max() == pytest.approx(fast._MAX_STEP_S)
 
 
 def test_grid_is_the_reference_output_grid(dyno):
