@@ -64,7 +64,7 @@ import numpy as np
 from . import kernels
 from .profiles import SpeedProfile
 from .solver import (BODY_NAMES, FREE, LOWER, STATUS_CHATTER, STATUS_FAILED, STATUS_OK, STATUS_TIMEOUT, UPPER,
-                     SolverOptions, Trajectory, _atol, output_grid)
+                     SAMPLE_FRACTIONS, SolverOptions, Trajectory, _atol, output_grid)
 from .system import OperatingPoint, PumpSystem
 
 __all__ = ["integrate_fast", "operating_points", "DEFAULT_OPTIONS", "EVENT_NAMES", "KERNELS_DIGEST"]
@@ -79,6 +79,7 @@ _VELOCITY_RATE = 1e3      # [1/s] velocity tolerance >= position tolerance per m
 _STAB_CAP = 0.5           # h*|lambda| limit for unstable modes
 _JAC_MAX_AGE_S = 0.5      # refresh the Jacobian (and the stability check) at least this often
 _KNOT_GROWTH = 2.0
+_FRACTIONS = np.array(SAMPLE_FRACTIONS, dtype=float)  # where each step's dense output is sampled
 _MAX_STEP_S = 2.0         # bounds the span of one dense-output polynomial (see the docstring)
 
 # event codes: body * 8 + kind
@@ -666,8 +667,8 @@ def _build(kernels_digest: str):
 
     @numba.njit(cache=True)
     def run(kc, table, seg_t0, seg_t1, seg_n0, seg_n1, grid, rtol, atol, typ, lower, upper, overlap,
-            max_step, wall_limit_s, max_events, max_zero_restarts):
-        """Integrate all segments; returns grid states, steps, events, status and counters."""
+            max_step, wall_limit_s, max_events, max_zero_restarts, fractions):
+        """Integrate all segments; returns grid states, steps, samples, events, status and counters."""
         _ = kernels_digest  # noqa: F841  (part of the cache key, see _build)
         n_grid = len(grid)
         out = np.full((n_grid, _N), np.nan)
@@ -689,6 +690,8 @@ def _build(kernels_digest: str):
         fired = np.zeros(5, dtype=np.bool_)
         step_t, step_y = np.empty(1024), np.empty((1024, _N))
         step_t, step_y, ns = _push_step(step_t, step_y, 0, 0.0, y)
+        smp_t, smp_y = np.empty(4096), np.empty((4096, _N))
+        smp_t, smp_y, nsm = _push_step(smp_t, smp_y, 0, 0.0, y)
         ev_t, ev_c = np.empty(64), np.empty(64, dtype=np.int64)
         nev = 0
         ctl = np.zeros(8)
@@ -783,6 +786,11 @@ def _build(kernels_digest: str):
                         out[gi, :] = yw
                     gi += 1
                 step_t, step_y, ns = _push_step(step_t, step_y, ns, t_end, y_new)
+                for f in fractions:  # the dense output inside the step, for the metrics
+                    t_f = t + f * (t_end - t)
+                    _dense(t_f, t, h, y, q_new, yw)
+                    smp_t, smp_y, nsm = _push_step(smp_t, smp_y, nsm, t_f, yw)
+                smp_t, smp_y, nsm = _push_step(smp_t, smp_y, nsm, t_end, y_new)
 
                 if event:
                     zero_runs = zero_runs + 1 if t_end - t_restart <= 1e-12 * max(1.0, t_b) else 0
@@ -813,7 +821,8 @@ def _build(kernels_digest: str):
             while gi < n_grid:
                 out[gi, :] = y
                 gi += 1
-        return (out, step_t[:ns].copy(), step_y[:ns].copy(), ev_t[:nev].copy(), ev_c[:nev].copy(), status,
+        return (out, step_t[:ns].copy(), step_y[:ns].copy(), smp_t[:nsm].copy(), smp_y[:nsm].copy(),
+                ev_t[:nev].copy(), ev_c[:nev].copy(), status,
                 t_stop, nsteps, int(ctl[_NFEV]))
 
     @numba.njit(cache=True)
@@ -877,11 +886,11 @@ def integrate_fast(system: PumpSystem, profile: SpeedProfile, output_rate_hz: fl
     rtol = max(float(options.rtol), 1000.0 * _EPS)  # scipy's floor for Radau
     typ = _atol(system, 1.0)
     wall = -1.0 if options.wall_time_limit_s is None else float(options.wall_time_limit_s)
-    out, step_t, step_y, ev_t, ev_c, status, t_stop, nsteps, nfev = _run(
+    out, step_t, step_y, smp_t, smp_y, ev_t, ev_c, status, t_stop, nsteps, nfev = _run(
         _constants(system), np.asarray(system.table, dtype=float), seg_t0, seg_t1, seg_n0, seg_n1, grid, rtol,
         atol, typ, np.asarray(system.lower, dtype=float), np.asarray(system.upper, dtype=float),
         float(system.pump.spool.overlap), min(float(options.max_step_s), _MAX_STEP_S), wall,
-        int(options.max_events), int(options.max_zero_length_restarts))
+        int(options.max_events), int(options.max_zero_length_restarts), _FRACTIONS)
     status = int(status)
     if status == STATUS_OK:
         message = "ok"
@@ -896,4 +905,5 @@ def integrate_fast(system: PumpSystem, profile: SpeedProfile, output_rate_hz: fl
                       success=status == STATUS_OK, status=status, message=message, nsteps=int(nsteps),
                       nfev=int(nfev), wall_time_s=time.perf_counter() - wall0,
                       grid_operating_point=operating_points(system, profile.speed(grid), out),
-                      step_operating_point=operating_points(system, profile.speed(step_t), step_y))
+                      sample_time_s=smp_t, sample_states=smp_y,
+                      sample_operating_point=operating_points(system, profile.speed(smp_t), smp_y))

@@ -1,11 +1,16 @@
 """Per-run KPIs from a simulated trajectory (model-spec §7).
 
-Regulation means the control ring is off its maximum-eccentricity stop (x_r > 0).  Ripple and
-oscillation are judged on the solver's own accepted steps, which resolve a 200-250 Hz limit
-cycle that a 10 Hz output grid would alias.
+Regulation means the control ring is off its maximum-eccentricity stop (x_r > 0).  Ripple,
+extremes and oscillation are judged on the continuous solution sampled densely: the output grid
+merged with every accepted solver step and its dense output at three points inside the step
+(``model.solver.SAMPLE_FRACTIONS``).  That resolves a 200-250 Hz limit cycle which a 10 Hz grid
+would alias, holds the exact values at the 1-s window edges, and makes the peaks missed between
+samples ~16 x smaller than sampling at the step ends alone, so the metrics of a fast solver with
+sparse steps agree with those of a tight reference with dense ones.
 """
 from __future__ import annotations
 
+import numba
 import numpy as np
 import pandas as pd
 
@@ -36,10 +41,11 @@ def _first_speed(mask, speed):
     return float(speed[idx[0]]) if len(idx) else np.nan
 
 
+@numba.njit(cache=True)
 def _swings(p, threshold):
     """Number of reversals of p that exceed threshold (hysteresis turning-point count)."""
-    count, direction, ref = 0, 0, p[0] if len(p) else 0.0
-    extreme = ref
+    count, direction = 0, 0
+    extreme = p[0] if len(p) else 0.0
     for value in p:
         if direction >= 0:
             if value > extreme:
@@ -55,13 +61,35 @@ def _swings(p, threshold):
 
 
 def _ripple(t, p, regulating):
-    """Largest peak-to-peak of P_g within any 1 s window of the regulating steps [Pa]."""
+    """Largest peak-to-peak of P_g within any 1 s window [k, k+1] of regulation [Pa].
+
+    Both solutions are sampled, so two closures make the value independent of where a solver
+    put its samples: the regulating samples are joined by their neighbours, which are the stop
+    events where regulation starts or ends (P_g there is the limit of the regulating P_g), and
+    a window is closed on the right by a sample exactly on its right edge (the output grid has
+    one at each whole second), where a rising pressure takes its supremum.
+    """
     if not regulating.any():
         return 0.0
-    t, p = t[regulating], p[regulating]
+    reg = regulating.copy()
+    reg[1:] |= regulating[:-1]
+    reg[:-1] |= regulating[1:]
+    t, p = t[reg], p[reg]
     bins = np.floor(t / _RIPPLE_WINDOW_S).astype(np.int64)       # t is increasing: bins are runs
     starts = np.concatenate(([0], np.flatnonzero(np.diff(bins)) + 1))
-    return float(np.max(np.maximum.reduceat(p, starts) - np.minimum.reduceat(p, starts)))
+    hi, lo = np.maximum.reduceat(p, starts), np.minimum.reduceat(p, starts)
+    nxt = starts[1:]
+    edge = (bins[nxt] == bins[starts[:-1]] + 1) & (t[nxt] == bins[nxt] * _RIPPLE_WINDOW_S)
+    hi[:-1][edge] = np.maximum(hi[:-1][edge], p[nxt][edge])
+    lo[:-1][edge] = np.minimum(lo[:-1][edge], p[nxt][edge])
+    return float(np.max(hi - lo))
+
+
+def _merged(t_a, t_b, p_a, p_b, r_a, r_b):
+    """Two time-ordered sample sets merged into one, time-ordered (ties: a first)."""
+    order = np.argsort(np.concatenate([t_a, t_b]), kind="stable")
+    return (np.concatenate([t_a, t_b])[order], np.concatenate([p_a, p_b])[order],
+            np.concatenate([r_a, r_b])[order])
 
 
 def _overshoot(step_times, t, p):
@@ -84,16 +112,18 @@ def run_metrics(frame: pd.DataFrame, steps: pd.DataFrame, *, pressure_base_pa: f
     Parameters
     ----------
     frame : output-grid time series (spec §7 columns)
-    steps : the same variables at the solver's accepted steps (time_s, gallery_pressure_pa, ring_position_m,
-        engine_speed_rpm, valve_opening_m, outlet_pressure_pa, pump_flow_m3s)
+    steps : the same variables at the samples of the continuous solution, increasing in time (time_s,
+        gallery_pressure_pa, ring_position_m, engine_speed_rpm, valve_opening_m, eccentricity_pu,
+        valve_opening_pu): the solver's steps and
+        the dense output inside them (see the module docstring); the output grid is merged in here
     max_displacement_m3 : D(e_max), for the fixed-displacement comparison pump [m3/rev]
     """
     t = frame["time_s"].to_numpy()
     n = frame["engine_speed_rpm"].to_numpy()
     p_g = frame["gallery_pressure_pa"].to_numpy()
-    t_st, p_st = steps["time_s"].to_numpy(), steps["gallery_pressure_pa"].to_numpy()
-    reg_st = steps["ring_position_m"].to_numpy() > 0.0
     regulating = frame["ring_position_m"].to_numpy() > 0.0
+    t_st, p_st, reg_st = _merged(steps["time_s"].to_numpy(), t, steps["gallery_pressure_pa"].to_numpy(), p_g,
+                                 steps["ring_position_m"].to_numpy() > 0.0, regulating)
     threshold = OSCILLATION_THRESHOLD_PU * pressure_base_pa
     swings = _swings(p_st[reg_st], threshold) if reg_st.any() else 0
     ripple = _ripple(t_st, p_st, reg_st)
@@ -109,11 +139,11 @@ def run_metrics(frame: pd.DataFrame, steps: pd.DataFrame, *, pressure_base_pa: f
     out = nan_metrics()
     out.update(
         cracking_speed_rpm=_first_speed(steps["valve_opening_m"].to_numpy() > 0.0, steps["engine_speed_rpm"].to_numpy()),
-        onset_speed_rpm=_first_speed(reg_st, steps["engine_speed_rpm"].to_numpy()),
+        onset_speed_rpm=_first_speed(steps["ring_position_m"].to_numpy() > 0.0, steps["engine_speed_rpm"].to_numpy()),
         regulated_pressure_pa=float(p_g[regulating].mean()) if regulating.any() else np.nan,
         max_gallery_pressure_pa=float(np.nanmax(p_st)), min_gallery_pressure_pa=float(np.nanmin(p_st)),
-        min_eccentricity_pu=float(frame["eccentricity_pu"].min()),
-        max_valve_opening_pu=float(frame["valve_opening_pu"].max()),
+        min_eccentricity_pu=float(min(frame["eccentricity_pu"].min(), steps["eccentricity_pu"].min())),
+        max_valve_opening_pu=float(max(frame["valve_opening_pu"].max(), steps["valve_opening_pu"].max())),
         ripple_pa=ripple, oscillating=bool(swings >= _MIN_SWINGS),
         overshoot_pa=_overshoot(step_times_s, t_st, p_st),
         cycle_energy_j=energy, fixed_pump_energy_j=fixed_energy, energy_saved_j=fixed_energy - energy,

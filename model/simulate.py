@@ -106,8 +106,8 @@ def simulate(pump: Pump, scenario: Scenario, *, solver: str = "reference", optio
     if not traj.success:
         out = _metrics.nan_metrics()
     else:
-        steps = output_frame(system, traj.step_time_s, profile.speed(traj.step_time_s), traj.step_states,
-                             traj.step_operating_point)
+        steps = output_frame(system, traj.sample_time_s, profile.speed(traj.sample_time_s), traj.sample_states,
+                             traj.sample_operating_point)
         out = _metrics.run_metrics(
             frame, steps, pressure_base_pa=pump.per_unit.pressure,
             max_displacement_m3=float(system.displacement(pump.geometry.max_eccentricity)),

@@ -54,7 +54,7 @@ class Trajectory:
 
     time_s: np.ndarray
     states: np.ndarray                    # (n_out, 4) on the output grid
-    step_time_s: np.ndarray               # accepted internal steps (for ripple/oscillation)
+    step_time_s: np.ndarray               # accepted internal steps
     step_states: np.ndarray               # (n_steps, 4)
     events: list[tuple[float, str]] = field(default_factory=list)
     success: bool = True
@@ -67,6 +67,11 @@ class Trajectory:
     # None: output_frame computes them
     grid_operating_point: "OperatingPoint | None" = None
     step_operating_point: "OperatingPoint | None" = None
+    # the continuous solution sampled for the metrics: t = 0, then in every accepted step its
+    # dense output at SAMPLE_FRACTIONS of the step and the step end (see sample_times)
+    sample_time_s: "np.ndarray | None" = None
+    sample_states: "np.ndarray | None" = None
+    sample_operating_point: "OperatingPoint | None" = None
 
 
 def _atol(system: PumpSystem, atol_pu: float) -> np.ndarray:
@@ -142,6 +147,21 @@ def _event_functions(system: PumpSystem, modes: _Modes, speed):
     return fns
 
 
+# interior points of each accepted step where the dense output is sampled for the metrics
+# (ripple, extremes, oscillation): peaks between two steps are then missed by ~1/16 of what
+# sampling at the step ends alone misses, so the metrics hardly depend on where a solver steps
+SAMPLE_FRACTIONS = (0.25, 0.5, 0.75)
+
+
+def sample_times(t_steps: np.ndarray) -> np.ndarray:
+    """Sample times of consecutive accepted steps t_steps[0] < ... : interior fractions, then the end.
+
+    Returns (len(SAMPLE_FRACTIONS) + 1) (len(t_steps) - 1) times, without t_steps[0].
+    """
+    t0, h = t_steps[:-1, None], np.diff(t_steps)[:, None]
+    return np.concatenate([t0 + f * h for f in SAMPLE_FRACTIONS] + [t_steps[1:, None]], axis=1).ravel()
+
+
 def output_grid(duration_s: float, output_rate_hz: float) -> np.ndarray:
     """Output times 0, 1/rate, ... up to and including the end when it falls on the grid [s]."""
     n = int(np.floor(duration_s * output_rate_hz + 1e-9)) + 1
@@ -159,6 +179,7 @@ def integrate(system: PumpSystem, profile: SpeedProfile, output_rate_hz: float =
     grid = output_grid(profile.duration_s, output_rate_hz)
     out = np.full((len(grid), 4), np.nan)
     step_t, step_y, events = [np.array([0.0])], [np.zeros((1, 4))], []
+    smp_t, smp_y = [np.array([0.0])], [np.zeros((1, 4))]
     atol = _atol(system, options.atol_pu)
     modes = _Modes(system)
     y = np.zeros(4)
@@ -199,6 +220,12 @@ def integrate(system: PumpSystem, profile: SpeedProfile, output_rate_hz: float =
                     out[mask] = sol.sol(grid[mask]).T
                 step_t.append(sol.t[1:])
                 step_y.append(sol.y[:, 1:].T)
+                if len(sol.t) > 1:
+                    ts = sample_times(sol.t)
+                    ys = sol.sol(ts).T
+                    ys[len(SAMPLE_FRACTIONS)::len(SAMPLE_FRACTIONS) + 1] = sol.y[:, 1:].T  # the ends as accepted
+                    smp_t.append(ts)
+                    smp_y.append(ys)
                 y = sol.y[:, -1].copy()
                 if len(sol.t) > 2:  # carry the step size over a restart (last step may be cut short)
                     last_h = float(sol.t[-2] - sol.t[-3]) if sol.status == 0 and len(sol.t) > 3 else float(sol.t[-1] - sol.t[-2])
@@ -217,7 +244,8 @@ def integrate(system: PumpSystem, profile: SpeedProfile, output_rate_hz: float =
     except StopIteration:
         pass
     return Trajectory(time_s=grid, states=out, step_time_s=np.concatenate(step_t),
-                      step_states=np.concatenate(step_y), events=events, success=status == STATUS_OK,
+                      step_states=np.concatenate(step_y), sample_time_s=np.concatenate(smp_t),
+                      sample_states=np.concatenate(smp_y), events=events, success=status == STATUS_OK,
                       status=status, message=message, nsteps=nsteps, nfev=nfev,
                       wall_time_s=time.perf_counter() - wall0)
 

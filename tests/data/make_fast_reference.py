@@ -28,8 +28,10 @@ Python reference hours, and a pointwise comparison of it says nothing (the phase
 cycle drifts by a few 1e-5 s per second even between two tight solutions).  A run is a
 limit-cycle run when the fast solver (``DEFAULT_OPTIONS``) takes more than ``LC_STEPS`` steps
 within one 1-s window [k, k+1) (stable runs take < 100); its excerpt is the profile up to
-k + ``LC_EXCERPT_S``, and ``lc_start_s`` = k marks where the pointwise comparison stops.  The fast
-solver only *chooses* the excerpt; every stored number comes from the reference.
+k + ``LC_EXCERPT_S`` (4 s: slowly growing cycles are near their amplitude by then, so the ripple
+and the oscillation flag are not judged mid-growth), and ``lc_start`` = k marks where the
+pointwise comparison stops.  The fast solver only *chooses* the excerpt; every stored number
+comes from the reference.
 
 **Stored per run**: the excerpt end, the limit-cycle start (inf if none), the reference status,
 P_g/per_unit.pressure, e/e_max and h/d_h on the 10 Hz grid (quantised to 1e-7 pu, second
@@ -81,7 +83,7 @@ FACTORS = LINEAR_FACTORS + LOG_FACTORS
 TIGHT = SolverOptions(rtol=1e-9, atol_pu=1e-12)
 OUTPUT_RATE_HZ = 10.0
 LC_STEPS = 500          # fast-solver steps in one 1-s window that mark a limit cycle
-LC_EXCERPT_S = 2.0      # excerpt = profile up to limit-cycle start + this
+LC_EXCERPT_S = 4.0      # excerpt = profile up to limit-cycle start + this (past the growth)
 QUANTUM_PU = 1e-7
 REFERENCE_WALL_LIMIT_S = 3600.0  # a reference run this slow is recorded as a timeout, not waited for
 SERIES = ("gallery_pressure_pu", "eccentricity_pu", "valve_opening_pu")

@@ -263,3 +263,24 @@ def test_a_second_process_loads_the_compiled_code_from_the_cache(reference_syste
     assert done.returncode == 0, done.stderr
     misses, hits, point_misses = map(int, done.stdout.split()[-3:])
     assert (misses, hits, point_misses) == (0, 1, 0)
+
+
+def test_overlap_crack_events_are_located_on_the_overlap(reference_pump):
+    """With an overlap the spool's crossing of it is an event too ('cracks open' / 'closes').
+
+    (The reference solver restarts on this event with the event function exactly zero and
+    re-detects it at the same instant until it reports chattering, so the check here is the
+    definition: the logged state sits on the overlap, moving the logged way.)
+    """
+    pump = with_overrides(reference_pump, {"spool.overlap": 2e-4, "spool.precompression": 8.275e-3})
+    system = PumpSystem(pump)
+    traj = fast.integrate_fast(system, JUMPS, 100.0)
+    assert traj.status == STATUS_OK
+    names = [n for _, n in traj.events]
+    assert names.count("spool cracks open") == 2 and names.count("spool closes") == 1
+    for t, name in traj.events:
+        if name in ("spool cracks open", "spool closes"):
+            i = np.flatnonzero(traj.step_time_s == t)[0]
+            x_s, v_s = traj.step_states[i, :2]
+            assert abs(x_s - 2e-4) < 1e-9 * system.upper[0]
+            assert (v_s > 0) == (name == "spool cracks open")

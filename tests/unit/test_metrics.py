@@ -1,0 +1,83 @@
+"""Per-run metrics (model/metrics.py): ripple, swings, dense sampling of the solution."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from model import metrics
+from model.params import with_overrides
+from model.profiles import table
+from model.simulate import Scenario, simulate
+from model.solver import SAMPLE_FRACTIONS, SolverOptions, integrate, sample_times
+from model.system import PumpSystem
+
+
+def test_ripple_of_a_sparsely_sampled_ramp_is_its_rise_per_window():
+    """p = 1000 t sampled at scattered times plus the whole seconds: each closed 1-s window [k, k+1]
+    rises by exactly 1000 (a half-open window would give 700 for the first: its last sample is 0.7)."""
+    t = np.array([0.0, 0.3, 0.7, 1.0, 1.55, 1.9, 2.0])
+    p = 1000.0 * t
+    assert metrics._ripple(t, p, np.ones(len(t), bool)) == pytest.approx(1000.0, abs=1e-9)
+
+
+def test_ripple_window_starts_at_the_event_that_starts_regulation():
+    """The sample before the first regulating one is the stop event (x_r = 0): its pressure is the
+    limit of the regulating pressure and belongs to the window; samples further back do not."""
+    t = np.array([0.1, 0.4, 0.5, 0.6, 0.9])
+    p = np.array([50.0, 80.0, 100.0, 103.0, 101.0])
+    reg = np.array([False, False, True, True, True])     # t=0.4 is the event
+    assert metrics._ripple(t, p, reg) == pytest.approx(23.0)
+    assert metrics._ripple(t, p, np.zeros(5, bool)) == 0.0
+
+
+def test_swings_count_reversals_larger_than_the_threshold():
+    t = np.linspace(0.0, 1.0, 20001)
+    p = 1e5 + 1e3 * np.sin(2 * np.pi * 10.0 * t)          # 10 cycles: 20 reversals of 2000 Pa
+    assert metrics._swings(p, 1500.0) in (19, 20)
+    assert metrics._swings(p, 2500.0) == 0
+
+
+def test_sample_times_layout():
+    steps = np.array([0.0, 1.0, 3.0])
+    got = sample_times(steps)
+    k = len(SAMPLE_FRACTIONS) + 1
+    assert len(got) == k * 2 and np.all(np.diff(got) > 0)
+    np.testing.assert_allclose(got[k - 1::k], steps[1:])
+    np.testing.assert_allclose(got[:k - 1], SAMPLE_FRACTIONS)
+    np.testing.assert_allclose(got[k:2 * k - 1], 1.0 + 2.0 * np.array(SAMPLE_FRACTIONS))
+
+
+def test_reference_samples_are_its_steps_and_dense_output(reference_system):
+    prof = table([0.0, 0.05, 0.1], [3000.0, 3000.0, 3500.0])
+    traj = integrate(reference_system, prof, 100.0)
+    k = len(SAMPLE_FRACTIONS) + 1
+    assert len(traj.sample_time_s) == 1 + k * (len(traj.step_time_s) - 1)
+    np.testing.assert_array_equal(traj.sample_time_s[k::k], traj.step_time_s[1:])
+    np.testing.assert_array_equal(traj.sample_states[k::k], traj.step_states[1:])
+    assert np.all(np.diff(traj.sample_time_s) >= 0)
+
+
+# design 61 of the accuracy sample (tests/data/make_fast_reference.py): the ring leaves its stop at
+# 37.04 s of the dyno cycle while the speed ramps 824 -> 1045 rpm over [37, 38] s, and P_g rises to
+# the window edge; the fast solver takes ~10 steps in that second, the reference hundreds
+_DESIGN_61 = {"spool.spring_rate": 2811.746977712646, "ring.spring_rate": 17658.988337069422,
+              "ring.pilot_area": 0.0008458169389097248, "spool.diameter": 0.013872110868863979,
+              "orifice.diameter": 0.0011572905339414495, "valve.hole_diameter": 0.0015621437731301495,
+              "spool.damping": 21.867739585109486, "ring.damping": 716.1176326888653}
+
+
+def test_fast_and_reference_ripple_agree_where_the_fast_solver_steps_sparsely(reference_pump):
+    """Sampled at the step ends alone, the fast solver's ripple here was 5-20 % below the tight
+    reference's (it depended on where the steps fell); on the densely sampled solution they agree."""
+    pump = with_overrides(reference_pump, _DESIGN_61)
+    prof = table([0.0, 30.0, 34.0, 37.0, 38.0, 40.0], [700.0, 850.0, 834.0, 824.0, 1045.0, 1506.0])
+    tight = simulate(pump, Scenario(prof, 10.0), solver="reference", options=SolverOptions(rtol=1e-9, atol_pu=1e-12))
+    fast = simulate(pump, Scenario(prof, 10.0), solver="fast")
+    assert tight.success and fast.success
+    assert fast.steps * 5 < tight.steps
+    want = tight.metrics["ripple_pa"]
+    assert want > 0.03 * pump.per_unit.pressure                      # the transient is in the sample
+    assert fast.metrics["ripple_pa"] == pytest.approx(want, rel=1e-4)
+    for name in ("max_gallery_pressure_pa", "min_gallery_pressure_pa", "min_eccentricity_pu",
+                 "max_valve_opening_pu"):
+        assert fast.metrics[name] == pytest.approx(tight.metrics[name], rel=1e-4, abs=1e-6), name
