@@ -845,8 +845,10 @@ _run, _points = _build(KERNELS_DIGEST)
 
 
 def _segments(profile: SpeedProfile):
-    seg = np.array(list(profile.segments()), dtype=float).reshape(-1, 4)
-    return tuple(np.ascontiguousarray(seg[:, i]) for i in range(4))
+    """profile.segments() as four arrays (t_start, t_end, n_start, n_end)."""
+    t, n = profile.times_s, profile.speeds_rpm
+    keep = t[1:] > t[:-1]
+    return t[:-1][keep].copy(), t[1:][keep].copy(), n[:-1][keep].copy(), n[1:][keep].copy()
 
 
 def _constants(system: PumpSystem) -> kernels.Constants:

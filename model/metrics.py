@@ -10,6 +10,8 @@ sparse steps agree with those of a tight reference with dense ones.
 """
 from __future__ import annotations
 
+from typing import Mapping
+
 import numba
 import numpy as np
 import pandas as pd
@@ -85,6 +87,12 @@ def _ripple(t, p, regulating):
     return float(np.max(hi - lo))
 
 
+def _columns(frame: pd.DataFrame) -> dict[str, np.ndarray]:
+    """The frame's columns as arrays (views of a single-block frame; pandas indexing costs ~0.1 ms a call)."""
+    values = frame.to_numpy()
+    return {name: values[:, j] for j, name in enumerate(frame.columns)}
+
+
 def _merged(t_a, t_b, p_a, p_b, r_a, r_b):
     """Two time-ordered sample sets merged into one, time-ordered (ties: a first)."""
     order = np.argsort(np.concatenate([t_a, t_b]), kind="stable")
@@ -105,7 +113,7 @@ def _overshoot(step_times, t, p):
     return worst
 
 
-def run_metrics(frame: pd.DataFrame, steps: pd.DataFrame, *, pressure_base_pa: float, max_displacement_m3: float,
+def run_metrics(frame: pd.DataFrame, steps: Mapping[str, np.ndarray], *, pressure_base_pa: float, max_displacement_m3: float,
                 speed_ratio: float, step_times_s=(), measured: pd.DataFrame | None = None) -> dict:
     """KPIs of one run.
 
@@ -118,32 +126,33 @@ def run_metrics(frame: pd.DataFrame, steps: pd.DataFrame, *, pressure_base_pa: f
         the dense output inside them (see the module docstring); the output grid is merged in here
     max_displacement_m3 : D(e_max), for the fixed-displacement comparison pump [m3/rev]
     """
-    t = frame["time_s"].to_numpy()
-    n = frame["engine_speed_rpm"].to_numpy()
-    p_g = frame["gallery_pressure_pa"].to_numpy()
-    regulating = frame["ring_position_m"].to_numpy() > 0.0
-    t_st, p_st, reg_st = _merged(steps["time_s"].to_numpy(), t, steps["gallery_pressure_pa"].to_numpy(), p_g,
-                                 steps["ring_position_m"].to_numpy() > 0.0, regulating)
+    frame = _columns(frame)
+    t = frame["time_s"]
+    n = frame["engine_speed_rpm"]
+    p_g = frame["gallery_pressure_pa"]
+    regulating = frame["ring_position_m"] > 0.0
+    t_st, p_st, reg_st = _merged(np.asarray(steps["time_s"]), t, np.asarray(steps["gallery_pressure_pa"]), p_g,
+                                 np.asarray(steps["ring_position_m"]) > 0.0, regulating)
     threshold = OSCILLATION_THRESHOLD_PU * pressure_base_pa
     swings = _swings(p_st[reg_st], threshold) if reg_st.any() else 0
     ripple = _ripple(t_st, p_st, reg_st)
 
     # hydraulic drive power P1 Q and the same pump at fixed e_max with a relief valve holding
     # the same outlet pressure (thesis Fig 1.5 argument): P1 * D_max * n_pump / 60
-    p1 = frame["outlet_pressure_pa"].to_numpy()
-    power = frame["drive_power_w"].to_numpy()
+    p1 = frame["outlet_pressure_pa"]
+    power = frame["drive_power_w"]
     fixed_power = p1 * max_displacement_m3 * speed_ratio * n / 60.0
     energy = float(np.trapezoid(power, t)) if len(t) > 1 else np.nan
     fixed_energy = float(np.trapezoid(fixed_power, t)) if len(t) > 1 else np.nan
 
     out = nan_metrics()
     out.update(
-        cracking_speed_rpm=_first_speed(steps["valve_opening_m"].to_numpy() > 0.0, steps["engine_speed_rpm"].to_numpy()),
-        onset_speed_rpm=_first_speed(steps["ring_position_m"].to_numpy() > 0.0, steps["engine_speed_rpm"].to_numpy()),
+        cracking_speed_rpm=_first_speed(np.asarray(steps["valve_opening_m"]) > 0.0, np.asarray(steps["engine_speed_rpm"])),
+        onset_speed_rpm=_first_speed(np.asarray(steps["ring_position_m"]) > 0.0, np.asarray(steps["engine_speed_rpm"])),
         regulated_pressure_pa=float(p_g[regulating].mean()) if regulating.any() else np.nan,
         max_gallery_pressure_pa=float(np.nanmax(p_st)), min_gallery_pressure_pa=float(np.nanmin(p_st)),
-        min_eccentricity_pu=float(min(frame["eccentricity_pu"].min(), steps["eccentricity_pu"].min())),
-        max_valve_opening_pu=float(max(frame["valve_opening_pu"].max(), steps["valve_opening_pu"].max())),
+        min_eccentricity_pu=float(min(np.min(frame["eccentricity_pu"]), np.min(steps["eccentricity_pu"]))),
+        max_valve_opening_pu=float(max(np.max(frame["valve_opening_pu"]), np.max(steps["valve_opening_pu"]))),
         ripple_pa=ripple, oscillating=bool(swings >= _MIN_SWINGS),
         overshoot_pa=_overshoot(step_times_s, t_st, p_st),
         cycle_energy_j=energy, fixed_pump_energy_j=fixed_energy, energy_saved_j=fixed_energy - energy,

@@ -162,6 +162,30 @@ def sample_times(t_steps: np.ndarray) -> np.ndarray:
     return np.concatenate([t0 + f * h for f in SAMPLE_FRACTIONS] + [t_steps[1:, None]], axis=1).ravel()
 
 
+# Radau is L-stable: with h |lambda| >> 1 it damps every mode, the unstable ones too, and glides
+# along an unstable equilibrium instead of developing its limit cycle (at the default rtol 1e-6
+# it does, for a spool damping of 5 N s/m on the thesis ramp).  As in model/fast.py, the step is
+# capped at STABILITY_CAP / |lambda| over the unstable eigenvalues of the Jacobian, which is
+# re-evaluated at least every STABILITY_CHUNK_S.
+STABILITY_CAP = 0.5
+STABILITY_CHUNK_S = 0.5
+
+
+def stability_cap(system: PumpSystem, speed_rpm: float, y: np.ndarray, held) -> float:
+    """Largest step [s] with h |lambda| <= STABILITY_CAP over the Jacobian's unstable eigenvalues."""
+    from .stability import jacobian
+
+    free = [i for b in (0, 1) if not held[b] for i in (2 * b, 2 * b + 1)]
+    if not free:
+        return np.inf
+    jac = jacobian(system, float(speed_rpm), np.asarray(y, dtype=float), held)[np.ix_(free, free)]
+    if not np.isfinite(jac).all():
+        return np.inf
+    lam = np.linalg.eigvals(jac)
+    unstable = np.abs(lam[lam.real > 0.0])
+    return float(STABILITY_CAP / unstable.max()) if len(unstable) else np.inf
+
+
 def output_grid(duration_s: float, output_rate_hz: float) -> np.ndarray:
     """Output times 0, 1/rate, ... up to and including the end when it falls on the grid [s]."""
     n = int(np.floor(duration_s * output_rate_hz + 1e-9)) + 1
@@ -206,9 +230,15 @@ def integrate(system: PumpSystem, profile: SpeedProfile, output_rate_hz: float =
                     return system.rhs(speed(tt), yy, held)
 
                 event_fns = _event_functions(system, modes, speed)
-                sol = solve_ivp(fun, (t, t_b), y, method=options.method, rtol=options.rtol, atol=atol,
-                                events=event_fns, dense_output=True, max_step=options.max_step_s,
-                                first_step=None if last_h is None else min(last_h, t_b - t))
+                # unstable modes: a chunk of at most STABILITY_CHUNK_S with the step capped by the
+                # Jacobian's unstable eigenvalues at its start (see stability_cap)
+                t_c = min(t_b, t + STABILITY_CHUNK_S)
+                if t_b - t_c < 1e-9 * STABILITY_CHUNK_S:
+                    t_c = t_b
+                max_step = min(options.max_step_s, stability_cap(system, speed(t), y, held))
+                sol = solve_ivp(fun, (t, t_c), y, method=options.method, rtol=options.rtol, atol=atol,
+                                events=event_fns, dense_output=True, max_step=max_step,
+                                first_step=None if last_h is None else min(last_h, t_c - t, max_step))
                 nfev += sol.nfev
                 nsteps += max(len(sol.t) - 1, 0)
                 if sol.status == -1:

@@ -8,6 +8,7 @@ taken out of the engine flow (model-spec §2) and that small loop is solved by N
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -42,12 +43,20 @@ class OperatingPoint:
         return self.outlet_pressure_pa * self.pump_flow_m3s
 
 
+@lru_cache(maxsize=64)
+def _displacement_table(geometry) -> DisplacementTable:
+    """One table per geometry: the runs of a study that vary only the control side share it."""
+    table = DisplacementTable(geometry)
+    table.eccentricity_m.flags.writeable = table.displacement_m3.flags.writeable = False
+    return table
+
+
 class PumpSystem:
     """Right-hand side and outputs of the thesis model for one pump (tables built once)."""
 
     def __init__(self, pump: Pump):
         self.pump = pump
-        self.displacement = DisplacementTable(pump.geometry)
+        self.displacement = _displacement_table(pump.geometry)
         self.lower = np.array([0.0, 0.0])
         self.upper = np.array([pump.spool_stroke, pump.geometry.max_eccentricity])
         self.mass = np.array([pump.spool.mass, pump.ring.mass])
@@ -156,4 +165,8 @@ def output_frame(system: PumpSystem, time_s, engine_speed_rpm, states,
         "eccentricity_pu": op.eccentricity_m / pump.geometry.max_eccentricity,
         "valve_opening_pu": op.valve_opening_m / pump.valve.hole_diameter,
     }
-    return pd.DataFrame(cols)
+    # one 2-D block: a frame of 20 separate columns costs ~2 ms a run to consolidate
+    block = np.empty((len(states), len(cols)), order="F")   # column-major: each column contiguous
+    for j, v in enumerate(cols.values()):
+        block[:, j] = v
+    return pd.DataFrame(block, columns=list(cols), copy=False)

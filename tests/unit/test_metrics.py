@@ -81,3 +81,21 @@ def test_fast_and_reference_ripple_agree_where_the_fast_solver_steps_sparsely(re
     for name in ("max_gallery_pressure_pa", "min_gallery_pressure_pa", "min_eccentricity_pu",
                  "max_valve_opening_pu"):
         assert fast.metrics[name] == pytest.approx(tight.metrics[name], rel=1e-4, abs=1e-6), name
+
+
+def test_reference_solver_develops_the_limit_cycle_of_an_unstable_design(reference_pump, monkeypatch):
+    """Radau at rtol 1e-6 glides along the unstable equilibrium of a lightly damped spool unless its
+    step is capped by the unstable eigenvalues (model.solver.stability_cap); the fast solver,
+    which caps the same way, and the capped reference then agree on the limit cycle."""
+    import model.solver as solver_module
+
+    pump = with_overrides(reference_pump, {"spool.damping": 5.0})
+    scenario = Scenario(table([0.0, 10.0], [700.0, 4000.0]), 10.0)
+    capped = simulate(pump, scenario, solver="reference")
+    fast = simulate(pump, scenario, solver="fast")
+    monkeypatch.setattr(solver_module, "STABILITY_CAP", np.inf)
+    uncapped = simulate(pump, scenario, solver="reference")
+    assert capped.metrics["oscillating"] and fast.metrics["oscillating"]
+    assert not uncapped.metrics["oscillating"]
+    assert capped.metrics["ripple_pa"] > 0.04 * pump.per_unit.pressure     # 2 x the oscillation threshold
+    assert fast.metrics["ripple_pa"] == pytest.approx(capped.metrics["ripple_pa"], rel=0.01)
