@@ -79,6 +79,14 @@ def _hwm_kib(proc: psutil.Process) -> int | None:
     return None
 
 
+def _count_records(folder: Path) -> int:
+    try:
+        with os.scandir(folder) as it:
+            return sum(1 for e in it if e.name.endswith(".json") and not e.name.startswith("."))
+    except OSError:
+        return 0
+
+
 def run_once(study: Path, out: Path, runs: int, jobs: int, rrd: bool) -> dict:
     name = study.stem
     records = out / name / "records"
@@ -94,7 +102,7 @@ def run_once(study: Path, out: Path, runs: int, jobs: int, rrd: bool) -> dict:
     milestones = [max(1, runs // 10), runs // 2, runs]
     last_done = 0
     while proc.poll() is None:
-        done = sum(1 for _ in records.glob("*.json")) if records.is_dir() else 0
+        done = _count_records(records)
         now = time.perf_counter()
         if first is None and done >= 1:
             first = now - t0
@@ -116,7 +124,8 @@ def run_once(study: Path, out: Path, runs: int, jobs: int, rrd: bool) -> dict:
                         pass
                 rss_at[m] = snap
         last_done = done
-        time.sleep(0.05)
+        # the probe shares the 2 cores with the study: poll fast only until the first result
+        time.sleep(0.02 if first is None else 0.5)
     wall = time.perf_counter() - t0
     output = proc.stdout.read()
     done = sum(1 for _ in records.glob("*.json"))

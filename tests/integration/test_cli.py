@@ -145,9 +145,10 @@ def test_recordings_are_written_and_viewable(in_tmp):
     assert invoke("view", folder, "--run", "zzzz").exit_code == 2
 
 
-def test_jobs_1_equals_jobs_2(in_tmp):
+@pytest.mark.parametrize("solver", ["reference", "fast"])
+def test_jobs_1_equals_jobs_2(in_tmp, solver):
     path = in_tmp.write_study(factors={"spool.spring_rate": {"scale": [0.75, 1, 1.25]},
-                                       "ring.spring_rate": {"scale": [0.5, 1, 2]}})
+                                       "ring.spring_rate": {"scale": [0.5, 1, 2]}}, solver=solver)
     one = invoke("run", path, "--no-rrd", "--jobs", "1", "--out", "one")
     two = invoke("run", path, "--no-rrd", "--jobs", "2", "--out", "two")
     assert one.exit_code == two.exit_code == 0
@@ -157,11 +158,12 @@ def test_jobs_1_equals_jobs_2(in_tmp):
     pd.testing.assert_frame_equal(in_tmp.timeseries(a), in_tmp.timeseries(b), check_exact=True)
 
 
-def test_dask_backend_equals_loky(in_tmp):
-    path = in_tmp.write_study()
+@pytest.mark.parametrize("solver", ["reference", "fast"])
+def test_dask_backend_equals_loky(in_tmp, solver):
+    path = in_tmp.write_study(solver=solver)
     loky = in_tmp.cli("run", path, "--no-rrd", "--jobs", "2", "--out", "loky", rc=0)
     dask = in_tmp.cli("run", path, "--no-rrd", "--jobs", "2", "--backend", "dask", "--out", "dask", rc=0,
-                      timeout=60)
+                      timeout=240)   # a hang guard only: a loaded 2-core machine starts the cluster slowly
     assert "3 run now" in loky.stdout and "3 run now" in dask.stdout
     a, b = (in_tmp.tmp_path / d / "small" for d in ("loky", "dask"))
     pd.testing.assert_frame_equal(in_tmp.comparable(pd.read_parquet(a / "runs.parquet")),
