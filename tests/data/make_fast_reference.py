@@ -2,7 +2,7 @@
 
 Writes ``tests/data/fast_reference.npz``.  Run from the repository root::
 
-    python tests/data/make_fast_reference.py --jobs 2        # about 1.5 h on 2 cores
+    python tests/data/make_fast_reference.py --jobs 2        # about 1.5-2 h on 2 cores
 
 Finished runs are kept one file each under ``--parts`` (default: the temp folder), so an
 interrupted generation resumes where it stopped.
@@ -21,7 +21,13 @@ ramp 700 -> 4000 rpm in 600 s.  Factors, as multipliers of the reference value:
 
 **Reference**: ``model.simulate.simulate(pump, Scenario(profile), solver="reference",
 options=TIGHT)`` -- scipy's Radau with the plain-Python right-hand side, rtol 1e-9, atol 1e-12 of
-each stroke.  Its metrics are stored with the series.
+each stroke.  Its metrics are stored with the series.  The committed fixture's dyno runs were
+computed at commit d656ee1, before the reference solver capped its step by the unstable
+eigenvalues (``model.solver.stability_cap``), its ramp runs after it (a29464f): on the smooth
+600-s ramp, rtol 1e-9 alone let Radau take steps long enough to damp the unstable mode of four
+designs (7, 21, 32, 34: no limit cycle in ~2500 steps, while the fast solver, which caps, had one),
+on the dyno cycle the 1-s knots kept the steps short and the cycle developed.  The live test in
+``test_fast_accuracy.py`` recomputes dyno runs with the current reference and requires 1e-5 pu.
 
 **Limit-cycle runs** are stored as an *excerpt*.  Resolving a limit cycle over 600 s costs the
 Python reference hours, and a pointwise comparison of it says nothing (the phase of a 250 Hz

@@ -1,0 +1,203 @@
+"""The fast solver (model/fast.py) against tight reference solutions, run by run.
+
+Where the expected values come from: ``tests/data/fast_reference.npz``, written by
+``tests/data/make_fast_reference.py`` (its docstring says exactly how): the reference solver
+(scipy Radau, plain-Python right-hand side, rtol 1e-9, atol 1e-12 strokes) through
+``model.simulate.simulate`` for the reference pump and a 100-point Latin hypercube around it
+(springs, areas, diameters x0.5..1.5; damping x0.15..1.5 so that about a fifth of the runs develop
+the 200-250 Hz limit cycle of model-spec §3), each on the dyno-like cycle and on the thesis ramp
+700 -> 4000 rpm in 600 s: 202 runs.  Three runs are recomputed live on a 60 s excerpt, so the
+fixture cannot go stale silently; its provenance (model version, pump hash, profiles, physics
+fingerprint) is checked too.  The fast solver runs with its defaults (``solver="fast"``, no
+options), as a study would.
+
+What is compared, and why these tolerances:
+
+* **Series** P_g/per_unit.pressure, e/e_max, h/d_h on the 10 Hz grid: max abs difference <= 0.005
+  pu (the 0.5 % accuracy target) -- over the whole run where there is no limit cycle, and up to
+  the start of the limit cycle where there is one.  A limit cycle is compared by what does not
+  depend on its phase (next item): the phase of a 250 Hz cycle drifts by ~5e-5 s per second even
+  between two solutions at rtol 1e-6 and 1e-9, so 10 Hz samples of it differ by the whole swing
+  and no solver reproduces them pointwise over 600 s.  Limit-cycle runs are therefore stored as
+  excerpts: the profile up to 4 s after the cycle starts, past its growth (the fixture's
+  ``t_end``/``lc_start``).
+* **Metrics**, every run: the ``oscillating`` flag identical; ripple within 5 % or 0.005 pu; max/min
+  gallery pressure, min eccentricity and max valve opening within 0.005 pu or, in a limit
+  cycle (extremes of the cycle), 5 %; cracking and onset speed within 0.5 %; cycle and
+  fixed-pump energy within 0.5 %, energy saved within 0.5 % of the fixed-pump energy.  These
+  are properties of the continuous solution (model/metrics.py samples it densely, so a solver's
+  step pattern does not enter them).  The regulated pressure is a mean over the 10 Hz grid, which
+  samples a limit cycle at arbitrary phases, so it is compared only on runs without one.
+"""
+from __future__ import annotations
+
+import importlib.util
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from model import MODEL_VERSION
+from model.simulate import Scenario, simulate
+
+DATA = Path(__file__).resolve().parents[1] / "data"
+FIXTURE = DATA / "fast_reference.npz"
+TOL_PU = 0.005
+RIPPLE_REL = 0.05
+LIVE_EXCERPT_S = 60.0
+
+_spec = importlib.util.spec_from_file_location("make_fast_reference", DATA / "make_fast_reference.py")
+gen = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(gen)
+
+
+@lru_cache(maxsize=1)
+def fixture() -> dict:
+    if not FIXTURE.is_file():
+        pytest.fail(f"{FIXTURE} is missing: python tests/data/make_fast_reference.py --jobs 2")
+    return gen.load(FIXTURE)
+
+
+def n_runs() -> int:
+    return len(fixture()["design"]) if FIXTURE.is_file() else 0
+
+
+@lru_cache(maxsize=None)
+def case(i: int):
+    """(pump, excerpt profile) of fixture run i."""
+    fx = fixture()
+    pump = gen.design_pump(gen.reference_pump(), int(fx["design"][i]), fx["design_matrix"])
+    return pump, gen.excerpt(gen.profiles()[str(fx["profile"][i])], float(fx["t_end"][i]))
+
+
+@lru_cache(maxsize=None)
+def fast_run(i: int):
+    """(pu series, metrics) of the fast solver on run i, with its defaults as a study runs it."""
+    pump, prof = case(i)
+    result = simulate(pump, Scenario(prof, gen.OUTPUT_RATE_HZ), solver="fast")
+    assert result.success, result.message
+    return gen.pu_series(pump, result.timeseries), result.metrics
+
+
+def series_error(i: int) -> np.ndarray:
+    """Max abs difference per series [pu] over the compared window of run i."""
+    fx = fixture()
+    got, ref = fast_run(i)[0], fx["series"][i]
+    assert got.shape == ref.shape
+    window = np.arange(ref.shape[1]) / gen.OUTPUT_RATE_HZ < fx["lc_start"][i]
+    return np.abs(got - ref)[:, window].max(axis=1, initial=0.0)
+
+
+def ids():
+    if not FIXTURE.is_file():
+        return []
+    fx = fixture()
+    return [f"{d if d >= 0 else 'ref'}-{p}" for d, p in zip(fx["design"], fx["profile"])]
+
+
+# -- provenance -------------------------------------------------------------------------------
+def test_fixture_matches_this_model():
+    """A fixture made for another model/pump/profile is stale: regenerate, do not loosen tolerances."""
+    fx = fixture()
+    hint = "fixture is stale: python tests/data/make_fast_reference.py --jobs 2"
+    assert str(fx["model_version"]) == MODEL_VERSION, hint
+    assert str(fx["pump_hash"]) == gen.pump_hash(gen.reference_pump()), hint
+    assert str(fx["profiles_hash"]) == gen.profiles_hash(), hint
+    assert tuple(fx["factors"]) == gen.FACTORS, hint
+    assert float(fx["tight_rtol"]) <= 1e-9 and float(fx["tight_atol_pu"]) <= 1e-12
+    np.testing.assert_allclose(gen.physics_fingerprint(fx["design_matrix"]), fx["fingerprint"], rtol=1e-12,
+                               atol=0, err_msg=hint)
+    assert (fx["status"] == "ok").all(), "a reference run did not finish"
+
+
+def test_sample_covers_limit_cycles_and_oscillation():
+    fx = fixture()
+    assert len(fx["design"]) == 2 * (gen.N_DESIGNS + 1)
+    osc = fx["metrics"][:, list(fx["metric_names"]).index("oscillating")]
+    assert np.isfinite(fx["lc_start"]).sum() >= 20
+    assert (osc == 1).sum() >= 20 and (osc == 0).sum() >= 50
+
+
+# -- run by run ---------------------------------------------------------------------------------
+@pytest.mark.parametrize("i", range(n_runs()), ids=ids())
+def test_series_within_half_a_percent(i):
+    err = series_error(i)
+    assert err.max() <= TOL_PU, dict(zip(gen.SERIES, err))
+
+
+def _close(got, want, tol):
+    if want is None or (isinstance(want, float) and np.isnan(want)):
+        return got is None or np.isnan(got)
+    return abs(got - want) <= tol
+
+
+@pytest.mark.parametrize("i", range(n_runs()), ids=ids())
+def test_metrics_agree(i):
+    fx = fixture()
+    pump, _ = case(i)
+    ref = dict(zip(fx["metric_names"], fx["metrics"][i]))
+    _, got = fast_run(i)
+    base = pump.per_unit.pressure
+    limit_cycle = np.isfinite(fx["lc_start"][i])
+    bad = []
+
+    def check(name, tol):
+        want = float(ref[name])
+        value = got[name]
+        value = np.nan if value is None else float(value)
+        if not _close(value, want, tol(want)):
+            bad.append(f"{name}: fast {value:.6g}, reference {want:.6g}")
+
+    assert bool(got["oscillating"]) == bool(ref["oscillating"]), (got["ripple_pa"], ref["ripple_pa"])
+    check("ripple_pa", lambda w: max(RIPPLE_REL * abs(w), TOL_PU * base))
+    for name in ("cracking_speed_rpm", "onset_speed_rpm"):
+        check(name, lambda w: TOL_PU * abs(w))
+    for name, unit in (("max_gallery_pressure_pa", base), ("min_gallery_pressure_pa", base),
+                       ("min_eccentricity_pu", 1.0), ("max_valve_opening_pu", 1.0)):
+        check(name, lambda w, unit=unit: max(RIPPLE_REL * abs(w), TOL_PU * unit) if limit_cycle else TOL_PU * unit)
+    for name in ("cycle_energy_j", "fixed_pump_energy_j"):
+        check(name, lambda w: TOL_PU * abs(w))
+    check("energy_saved_j", lambda w: TOL_PU * abs(float(ref["fixed_pump_energy_j"])))
+    if not limit_cycle:
+        check("regulated_pressure_pa", lambda w: TOL_PU * base)
+    assert not bad, bad
+
+
+def test_worst_case_over_the_sample():
+    """One line per series with the largest error over all 202 runs (shown with pytest -s)."""
+    errs = np.array([series_error(i) for i in range(n_runs())])
+    worst = errs.max(axis=0)
+    print("\nfast vs tight reference, max abs error over the sample [pu]:",
+          ", ".join(f"{s} {w:.2e} (run {ids()[k]})" for s, w, k in zip(gen.SERIES, worst, errs.argmax(axis=0))))
+    assert worst.max() <= TOL_PU
+
+
+# -- live: the fixture is not stale --------------------------------------------------------------
+def live_cases() -> list[int]:
+    """The reference pump and the first two designs that regulate on the first 60 s of the dyno cycle."""
+    fx = fixture()
+    onset = fx["metrics"][:, list(fx["metric_names"]).index("onset_speed_rpm")]
+    picked = [int(np.flatnonzero((fx["design"] == -1) & (fx["profile"] == "dyno"))[0])]
+    dyno = gen.profiles()["dyno"]
+    for i in np.flatnonzero((fx["design"] >= 0) & (fx["profile"] == "dyno") & ~np.isfinite(fx["lc_start"])):
+        h = fx["series"][i][2]
+        if np.isfinite(onset[i]) and h[: int(LIVE_EXCERPT_S * gen.OUTPUT_RATE_HZ)].max() > 0.05 and len(picked) < 3:
+            picked.append(int(i))
+    assert len(picked) == 3 and dyno.duration_s > LIVE_EXCERPT_S
+    return picked
+
+
+@pytest.mark.parametrize("k", range(3))
+def test_live_reference_matches_fixture_and_fast(k):
+    """Recompute with the reference now: it must equal the stored one (1e-5 pu, two tight solutions)."""
+    i = live_cases()[k]
+    fx = fixture()
+    pump = gen.design_pump(gen.reference_pump(), int(fx["design"][i]), fx["design_matrix"])
+    prof = gen.excerpt(gen.profiles()["dyno"], LIVE_EXCERPT_S)
+    live = simulate(pump, Scenario(prof, gen.OUTPUT_RATE_HZ), solver="reference", options=gen.TIGHT)
+    fast = simulate(pump, Scenario(prof, gen.OUTPUT_RATE_HZ), solver="fast")
+    live_pu, fast_pu = gen.pu_series(pump, live.timeseries), gen.pu_series(pump, fast.timeseries)
+    stored = fx["series"][i][:, : live_pu.shape[1]]
+    assert np.abs(live_pu - stored).max() <= 1e-5, "fixture is stale: regenerate it"
+    assert np.abs(fast_pu - live_pu).max() <= TOL_PU
