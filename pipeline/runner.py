@@ -30,7 +30,7 @@ from model import MODEL_VERSION
 from model.params import get_value
 from model.simulate import OUTPUT_UNITS, Scenario, SolverOptions, simulate
 
-from . import recording, store
+from . import store
 from .designs import RunCase, file_digest
 from .store import StudyLayout
 from .study import Study
@@ -120,6 +120,8 @@ def execute(task: RunTask) -> RunOutcome:
 
 
 def _write_run_rrd(task: RunTask, timeseries: pd.DataFrame, metrics: dict[str, Any]) -> None:
+    from . import recording   # imported on use: a --no-rrd worker never loads rerun (~0.4 s)
+
     rc = task.run_case
     recording.write_run_recording(task.layout.run_rrd_path(rc.run_id), run_id=rc.run_id, label=rc.case.label,
                                   timeseries=timeseries, properties={**rc.case.values, **metrics})
@@ -372,6 +374,8 @@ def write_study_overview(study: Study, layout: StudyLayout, cases: list[RunCase]
 
     Built from the store, so a resumed study's overview holds every finished run exactly once.
     """
+    from . import recording
+
     options = options or OverviewOptions()
     colour = {rc.run_id: rc.case.colour_key for rc in cases}
     ok = table[table["status"] == "ok"]
