@@ -152,6 +152,11 @@ def _split_cd(p1, area_v, kv, cd, k):
 def split(p1, h, k):
     """Control flow and restrictor drop for outlet pressure p1 and opening h (eqs 2.11-2.13)."""
     area_v, kv = _window(h, k)
+    return _split_window(p1, area_v, kv, k)
+
+
+def _split_window(p1, area_v, kv, k):
+    """split() for the window (area, conductance) of an opening, computed once by the caller."""
     if k.wuest == 0.0:
         return _split_cd(p1, area_v, kv, k.cd_o, k)
     cd = k.cd_o
@@ -177,15 +182,16 @@ def control_flow(qp, h, k):
         do, _ = _ofca(qp, k)
         q, dp = split(pg + do, h, k)
         return q, dp, qp, pg, pg + do
+    area_v, kv = _window(h, k)  # the opening is fixed during the iteration
     qc, lo, hi = 0.0, 0.0, qp
     for _ in range(50):
         qe = qp - qc
         pg, dpg = _gallery(qe, k)
         do, ddo = _ofca(qe, k)
         p1 = pg + do
-        q, _ = split(p1, h, k)
+        q, _ = _split_window(p1, area_v, kv, k)
         dp1 = 1e-7 * max(p1, 1.0)
-        q2, _ = split(p1 + dp1, h, k)
+        q2, _ = _split_window(p1 + dp1, area_v, kv, k)
         f = qc - q
         if f < 0.0:
             lo = qc
@@ -202,7 +208,7 @@ def control_flow(qp, h, k):
     qe = qp - qc
     pg, _ = _gallery(qe, k)
     do, _ = _ofca(qe, k)
-    q, dp = split(pg + do, h, k)
+    q, dp = _split_window(pg + do, area_v, kv, k)
     return q, dp, qe, pg, pg + do
 
 
