@@ -38,10 +38,11 @@ call per run:
   no penalty spring.
 * **Profile knots** -- every piece of the piecewise-linear speed is its own segment, so a kink or
   jump of the speed never lies inside a step.
-* **Outputs** -- the output grid from the dense output; every accepted step (time, state) for the
-  ripple/oscillation metrics; the event log; status ok / failed / timeout (wall clock read every
+* **Outputs** -- the output grid from the dense output; every accepted step (time, state); the
+  samples the metrics read (each step's dense output at ``SAMPLE_FRACTIONS`` and its end, as in
+  :mod:`model.solver`); the event log; status ok / failed / timeout (wall clock read every
   ``_WALL_CHECK_STEPS`` steps) / chattering, as in :mod:`model.solver`; and the operating points
-  on the grid and at the steps from the compiled kernels, so that building the output frame
+  on the grid and at the samples from the compiled kernels, so that building the output frame
   does not cost more than the integration.
 
 Compiled code is cached on disk (``cache=True``; ``NUMBA_CACHE_DIR`` chooses where).  numba keys

@@ -120,10 +120,10 @@ def run_metrics(frame: pd.DataFrame, steps: Mapping[str, np.ndarray], *, pressur
     Parameters
     ----------
     frame : output-grid time series (spec §7 columns)
-    steps : the same variables at the samples of the continuous solution, increasing in time (time_s,
-        gallery_pressure_pa, ring_position_m, engine_speed_rpm, valve_opening_m, eccentricity_pu,
-        valve_opening_pu): the solver's steps and
-        the dense output inside them (see the module docstring); the output grid is merged in here
+    steps : the samples of the continuous solution, increasing in time: the solver's steps and the
+        dense output inside them (see the module docstring), as arrays time_s, gallery_pressure_pa,
+        ring_position_m, engine_speed_rpm, valve_opening_m, eccentricity_pu, valve_opening_pu; the
+        output grid is merged in here
     max_displacement_m3 : D(e_max), for the fixed-displacement comparison pump [m3/rev]
     """
     frame = _columns(frame)

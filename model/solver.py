@@ -63,10 +63,9 @@ class Trajectory:
     nsteps: int = 0
     nfev: int = 0
     wall_time_s: float = 0.0
-    # operating points on the grid / at the steps when the solver computed them itself (fast.py);
-    # None: output_frame computes them
+    # operating points on the grid / at the samples when the solver computed them itself
+    # (fast.py); None: output_frame / simulate compute them
     grid_operating_point: "OperatingPoint | None" = None
-    step_operating_point: "OperatingPoint | None" = None
     # the continuous solution sampled for the metrics: t = 0, then in every accepted step its
     # dense output at SAMPLE_FRACTIONS of the step and the step end (see sample_times)
     sample_time_s: "np.ndarray | None" = None
@@ -164,7 +163,7 @@ def sample_times(t_steps: np.ndarray) -> np.ndarray:
 
 # Radau is L-stable: with h |lambda| >> 1 it damps every mode, the unstable ones too, and glides
 # along an unstable equilibrium instead of developing its limit cycle (at the default rtol 1e-6
-# it does, for a spool damping of 5 N s/m on the thesis ramp).  As in model/fast.py, the step is
+# it does, for a spool damping of 5 N s/m on a 10 s ramp 700 -> 4000 rpm).  As in model/fast.py, the step is
 # capped at STABILITY_CAP / |lambda| over the unstable eigenvalues of the Jacobian, which is
 # re-evaluated at least every STABILITY_CHUNK_S.
 STABILITY_CAP = 0.5
