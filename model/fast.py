@@ -64,7 +64,7 @@ import numpy as np
 
 from . import kernels
 from .profiles import SpeedProfile
-from .solver import (BODY_NAMES, FREE, LOWER, STATUS_CHATTER, STATUS_FAILED, STATUS_OK, STATUS_TIMEOUT, UPPER,
+from .solver import (BODY_NAMES, FREE, LOWER, STATUS_FAILED, STATUS_OK, STATUS_TIMEOUT, UPPER,
                      SAMPLE_FRACTIONS, SolverOptions, Trajectory, _atol, output_grid)
 from .system import OperatingPoint, PumpSystem
 

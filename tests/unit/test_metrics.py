@@ -9,7 +9,6 @@ from model.params import with_overrides
 from model.profiles import table
 from model.simulate import Scenario, simulate
 from model.solver import SAMPLE_FRACTIONS, SolverOptions, integrate, sample_times
-from model.system import PumpSystem
 
 
 def test_ripple_of_a_sparsely_sampled_ramp_is_its_rise_per_window():
