@@ -45,6 +45,11 @@ call per run:
   on the grid and at the samples from the compiled kernels, so that building the output frame
   does not cost more than the integration.
 
+Compiled with numpy's error model (a division by zero gives inf or NaN, which the step control
+and the finiteness checks treat as a failed step, instead of raising).  The stepping loop works
+on arrays without reference counts (:func:`_borrowed`): numba otherwise updates them atomically
+at every call with an array argument, which cost a third of a run.
+
 Compiled code is cached on disk (``cache=True``; ``NUMBA_CACHE_DIR`` chooses where).  numba keys
 a cache entry on the file that defines the function only, so the entry points are closures over
 a digest of ``kernels.py``: editing the physics invalidates them.  Everything is single-threaded
@@ -61,6 +66,8 @@ from pathlib import Path
 
 import numba
 import numpy as np
+from numba.core import cgutils
+from numba.extending import intrinsic
 
 from . import kernels
 from .profiles import SpeedProfile
@@ -98,7 +105,7 @@ def _compiled_kernels() -> dict:
     for name, fn in vars(kernels).items():
         if inspect.isfunction(fn) and fn.__module__ == kernels.__name__ and name != "constants":
             clone = types.FunctionType(fn.__code__, namespace, name, fn.__defaults__, fn.__closure__)
-            namespace[name] = numba.njit(clone)
+            namespace[name] = numba.njit(clone, error_model="numpy")
     return namespace
 
 
@@ -134,7 +141,32 @@ _N = 4
 _H, _H_OLD, _ERR_OLD, _H_LU, _H_STAB, _T_JAC, _NFEV, _FACCON = range(8)
 _LU_VALID, _JAC_CURRENT, _HAVE_SOL = range(3)
 
-_jit = numba.njit(cache=False)
+_jit = numba.njit(cache=False, error_model="numpy")
+
+# work-buffer sizes of run() (floats, complex, ints, booleans)
+_FLOAT_WORK, _COMPLEX_WORK, _INT_WORK, _BOOL_WORK = 162, 20, 20, 12
+
+
+@intrinsic
+def _borrowed(typingctx, arr):
+    """The array ``arr`` without its reference count: a view whose meminfo is NULL.
+
+    numba increments and decrements (atomically) the reference count of every array argument
+    of every call; in the stepping loop that was ~30 % of a run.  On a view without a meminfo
+    both are a NULL test.  Safe only while the owner of the data outlives the view and the view
+    never escapes to Python: run() borrows its inputs (held by the caller) and buffers that it
+    keeps until its return.
+    """
+    def codegen(context, builder, signature, args):
+        src = context.make_array(signature.args[0])(context, builder, value=args[0])
+        dst = context.make_array(signature.return_type)(context, builder)
+        for name in ("nitems", "itemsize", "data", "shape", "strides"):
+            setattr(dst, name, getattr(src, name))
+        dst.meminfo = cgutils.get_null_value(dst.meminfo.type)
+        dst.parent = cgutils.get_null_value(dst.parent.type)
+        return dst._getvalue()
+
+    return arr(arr), codegen
 
 
 # -- small dense linear algebra ----------------------------------------------------------------
@@ -642,17 +674,17 @@ def _transition(y, t, n_rpm, mode, fired, m_ev, ev_kind, ev_body, skip, lower, u
 
 
 @_jit
-def _push_step(step_t, step_y, ns, t, y):
-    if ns == len(step_t):
-        new_t = np.empty(2 * len(step_t))
-        new_y = np.empty((2 * len(step_t), _N))
-        new_t[:ns] = step_t
-        new_y[:ns] = step_y
-        step_t, step_y = new_t, new_y
-    step_t[ns] = t
-    for i in range(_N):
-        step_y[ns, i] = y[i]
-    return step_t, step_y, ns + 1
+def _grown(a, n):
+    """A copy of a's first n rows in an array with twice its rows."""
+    new = np.empty((2 * a.shape[0],) + a.shape[1:], dtype=a.dtype)
+    new[:n] = a[:n]
+    return new
+
+
+@_jit
+def _release(*owners):
+    """Nothing: a call that keeps ``owners`` alive up to this point (see _borrowed)."""
+    return len(owners)
 
 
 @_jit
@@ -666,38 +698,38 @@ def _read_clock():
 def _build(kernels_digest: str):
     """The cached entry points; closures over the kernels' digest so that the cache follows them."""
 
-    @numba.njit(cache=True)
+    @numba.njit(cache=True, error_model="numpy")
     def run(kc, table, seg_t0, seg_t1, seg_n0, seg_n1, grid, rtol, atol, typ, lower, upper, overlap,
             max_step, wall_limit_s, max_events, max_zero_restarts, fractions):
         """Integrate all segments; returns grid states, steps, samples, events, status and counters."""
         _ = kernels_digest  # noqa: F841  (part of the cache key, see _build)
         n_grid = len(grid)
-        out = np.full((n_grid, _N), np.nan)
-        y, y_new, y_old, f_cur, f_new = np.zeros(_N), np.zeros(_N), np.zeros(_N), np.zeros(_N), np.zeros(_N)
-        jac = np.zeros((_N, _N))
-        lu_r, lu_c = np.zeros((_N, _N)), np.zeros((_N, _N), dtype=np.complex128)
-        piv_r, piv_c = np.zeros(_N, dtype=np.int64), np.zeros(_N, dtype=np.int64)
-        z = np.zeros((3, _N))
-        q, q_new = np.zeros((_N, 3)), np.zeros((_N, 3))
-        wk = (np.zeros((3, _N)), np.zeros((3, _N)), np.zeros(_N), np.zeros(_N), np.zeros(_N), np.zeros(_N),
-              np.zeros(_N), np.zeros(_N, dtype=np.complex128))
-        yw = np.zeros(_N)
-        seg = np.zeros(3)
-        held = np.zeros(2, dtype=np.bool_)
-        mode = np.zeros(2, dtype=np.int64)
-        skip = np.zeros(2, dtype=np.bool_)
-        ev_kind, ev_body = np.zeros(5, dtype=np.int64), np.zeros(5, dtype=np.int64)
-        ev_dir, g_old, g_new = np.zeros(5), np.zeros(5), np.zeros(5)
-        fired = np.zeros(5, dtype=np.bool_)
-        step_t, step_y = np.empty(1024), np.empty((1024, _N))
-        step_t, step_y, ns = _push_step(step_t, step_y, 0, 0.0, y)
-        smp_t, smp_y = np.empty(4096), np.empty((4096, _N))
-        smp_t, smp_y, nsm = _push_step(smp_t, smp_y, 0, 0.0, y)
+        out_owned = np.full((n_grid, _N), np.nan)
+        # The stepping loop works on views without a reference count (see _borrowed) of
+        # arrays that outlive it: the caller's inputs and four buffers released at the return.
+        table, grid, atol, typ = _borrowed(table), _borrowed(grid), _borrowed(atol), _borrowed(typ)
+        lower, upper, fractions, out = _borrowed(lower), _borrowed(upper), _borrowed(fractions), _borrowed(out_owned)
+        fbuf, cbuf = np.zeros(_FLOAT_WORK), np.zeros(_COMPLEX_WORK, dtype=np.complex128)
+        ibuf, bbuf = np.zeros(_INT_WORK, dtype=np.int64), np.zeros(_BOOL_WORK, dtype=np.bool_)
+        fb, cb, ib, bb = _borrowed(fbuf), _borrowed(cbuf), _borrowed(ibuf), _borrowed(bbuf)
+        y, y_new, y_old, f_cur, f_new, yw = fb[0:4], fb[4:8], fb[8:12], fb[12:16], fb[16:20], fb[20:24]
+        jac, lu_r = fb[24:40].reshape((_N, _N)), fb[40:56].reshape((_N, _N))
+        z, q, q_new = fb[56:68].reshape((3, _N)), fb[68:80].reshape((_N, 3)), fb[80:92].reshape((_N, 3))
+        wk = (fb[92:104].reshape((3, _N)), fb[104:116].reshape((3, _N)), fb[116:120], fb[120:124], fb[124:128],
+              fb[128:132], fb[132:136], cb[16:20])
+        seg, ev_dir, g_old, g_new, ctl = fb[136:139], fb[139:144], fb[144:149], fb[149:154], fb[154:162]
+        lu_c = cb[0:16].reshape((_N, _N))
+        piv_r, piv_c, mode, ev_kind, ev_body = ib[0:4], ib[4:8], ib[8:10], ib[10:15], ib[15:20]
+        held, skip, fired, flg = bb[0:2], bb[2:4], bb[4:9], bb[9:12]
+        step_t_owned, step_y_owned = np.empty(1024), np.empty((1024, _N))
+        smp_t_owned, smp_y_owned = np.empty(4096), np.empty((4096, _N))
+        step_t, step_y, smp_t, smp_y = (_borrowed(step_t_owned), _borrowed(step_y_owned), _borrowed(smp_t_owned),
+                                        _borrowed(smp_y_owned))
+        step_t[0], step_y[0, :], smp_t[0], smp_y[0, :] = 0.0, 0.0, 0.0, 0.0
+        ns = nsm = 1
         ev_t, ev_c = np.empty(64), np.empty(64, dtype=np.int64)
         nev = 0
-        ctl = np.zeros(8)
         ctl[_H], ctl[_H_STAB], ctl[_FACCON] = -1.0, np.inf, 1.0
-        flg = np.zeros(3, dtype=np.bool_)
 
         newton_tol = max(10.0 * _EPS / rtol, min(0.03, rtol ** 0.5))
         status, t_stop = 0, 0.0
@@ -786,12 +818,22 @@ def _build(kernels_digest: str):
                         _dense(grid[gi], t, h, y, q_new, yw)
                         out[gi, :] = yw
                     gi += 1
-                step_t, step_y, ns = _push_step(step_t, step_y, ns, t_end, y_new)
+                if ns == len(step_t):
+                    step_t_owned, step_y_owned = _grown(step_t_owned, ns), _grown(step_y_owned, ns)
+                    step_t, step_y = _borrowed(step_t_owned), _borrowed(step_y_owned)
+                if nsm + len(fractions) >= len(smp_t):
+                    smp_t_owned, smp_y_owned = _grown(smp_t_owned, nsm), _grown(smp_y_owned, nsm)
+                    smp_t, smp_y = _borrowed(smp_t_owned), _borrowed(smp_y_owned)
+                step_t[ns] = t_end
+                step_y[ns, :] = y_new
+                ns += 1
                 for f in fractions:  # the dense output inside the step, for the metrics
-                    t_f = t + f * (t_end - t)
-                    _dense(t_f, t, h, y, q_new, yw)
-                    smp_t, smp_y, nsm = _push_step(smp_t, smp_y, nsm, t_f, yw)
-                smp_t, smp_y, nsm = _push_step(smp_t, smp_y, nsm, t_end, y_new)
+                    smp_t[nsm] = t + f * (t_end - t)
+                    _dense(smp_t[nsm], t, h, y, q_new, smp_y[nsm])
+                    nsm += 1
+                smp_t[nsm] = t_end
+                smp_y[nsm, :] = y_new
+                nsm += 1
 
                 if event:
                     zero_runs = zero_runs + 1 if t_end - t_restart <= 1e-12 * max(1.0, t_b) else 0
@@ -822,21 +864,24 @@ def _build(kernels_digest: str):
             while gi < n_grid:
                 out[gi, :] = y
                 gi += 1
-        return (out, step_t[:ns].copy(), step_y[:ns].copy(), smp_t[:nsm].copy(), smp_y[:nsm].copy(),
+        _release(fbuf, cbuf, ibuf, bbuf)  # the last use of the buffers behind the views
+        return (out_owned, step_t_owned[:ns].copy(), step_y_owned[:ns].copy(), smp_t_owned[:nsm].copy(),
+                smp_y_owned[:nsm].copy(),
                 ev_t[:nev].copy(), ev_c[:nev].copy(), status,
                 t_stop, nsteps, int(ctl[_NFEV]))
 
-    @numba.njit(cache=True)
+    @numba.njit(cache=True, error_model="numpy")
     def points(kc, table, speed_rpm, states):
         """Kernel operating points (Q_p, Q_c, Q_e, P_g, P1, dP_o, h, e) of each row; NaN rows stay NaN."""
         _ = kernels_digest  # noqa: F841
         n = len(speed_rpm)
         res = np.full((n, 8), np.nan)
+        table, speed_rpm, states, out = _borrowed(table), _borrowed(speed_rpm), _borrowed(states), _borrowed(res)
         for i in range(n):
             if math.isfinite(speed_rpm[i]) and math.isfinite(states[i, 0]) and math.isfinite(states[i, 2]):
                 r = _k_operating_point(speed_rpm[i], states[i, 0], states[i, 2], table, kc)
                 for j in range(8):
-                    res[i, j] = r[j]
+                    out[i, j] = r[j]
         return res
 
     return run, points

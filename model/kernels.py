@@ -122,10 +122,11 @@ def _window(h, k):
     hh = min(h, 2.0 * r)
     c = (r - hh) / r
     c = min(1.0, max(-1.0, c))
-    alpha = 2.0 * math.acos(c)
-    area = 0.5 * r * r * (alpha - math.sin(alpha))
-    hb = min(hh, r)
-    chord = 2.0 * math.sqrt(hb * (2.0 * r - hb))
+    # A = r^2/2 (alpha - sin alpha), alpha = 2 acos c, with sin alpha = 2 c sqrt(1 - c^2) and
+    # r sqrt(1 - c^2) = sqrt(hh (2r - hh)): half the chord while hh <= r (one libm call fewer)
+    half_chord = math.sqrt(max(hh * (2.0 * r - hh), 0.0))
+    area = r * (r * math.acos(c) - c * half_chord)
+    chord = 2.0 * half_chord if hh <= r else 2.0 * r
     if chord <= 0.0:
         return area, 0.0
     h_eq = area / chord
@@ -147,6 +148,28 @@ def _split_cd(p1, area_v, kv, cd, k):
     else:
         q = 2.0 * kv * p1 / (1.0 + math.sqrt(1.0 + 4.0 * (a_v + a_o) * kv * kv * p1))
     return q, a_o * q * q
+
+
+def _split_slope(p1, area_v, kv, k):
+    """(Q, dQ/dP1) of _split_cd with the constant restrictor C_d (the same Q, term for term)."""
+    a_o = 0.5 * k.rho / (k.cd_o * k.area_o) ** 2
+    if area_v <= 0.0 or p1 <= 0.0:
+        return 0.0, 0.0
+    if k.law == 0.0:  # Q = c s, s = 2 K P1 / (c + r), r = sqrt(c^2 + 4 K^2 P1)
+        c = 1.0 / math.sqrt(a_o)
+        r = math.sqrt(c * c + 4.0 * kv * kv * p1)
+        s = 2.0 * kv * p1 / (c + r)
+        ds = (2.0 * kv - s * 2.0 * kv * kv / r) / (c + r)
+        return c * s, c * ds
+    a_v = 0.5 * k.rho / (k.cd_valve * area_v) ** 2
+    if k.law == 1.0:  # Q = sqrt(P1 / (a_v + a_o))
+        q = math.sqrt(p1 / (a_v + a_o))
+        return q, 0.5 * q / p1
+    # Q = 2 K P1 / (1 + r), r = sqrt(1 + 4 (a_v + a_o) K^2 P1)
+    r = math.sqrt(1.0 + 4.0 * (a_v + a_o) * kv * kv * p1)
+    q = 2.0 * kv * p1 / (1.0 + r)
+    dq = (2.0 * kv - q * 2.0 * (a_v + a_o) * kv * kv / r) / (1.0 + r)
+    return q, dq
 
 
 def split(p1, h, k):
@@ -171,6 +194,35 @@ def _split_window(p1, area_v, kv, k):
     return _split_cd(p1, area_v, kv, cd, k)
 
 
+def _control_flow_guess(qp, area_v, kv, k):
+    """Newton's start for Q_c: exact when P1(Q) is at most quadratic and the laws are laminar-in-series.
+
+    With the constant restrictor C_d, the Poiseuille and combined window laws both read
+    K a Q^2 + Q - K P1 = 0 (a = a_o, or a_o + a_v); P1(Q_p - Q) to second order about Q_p then
+    gives K (a - p2) Q^2 + (1 + K P1') Q - K P1 = 0, solved in its stable form.  Anything
+    else (turbulent window law, C_d(Re), a clamped gallery) starts from 0 as before; the
+    guess only saves iterations, the bracketed Newton iteration decides the value.
+    """
+    if k.wuest != 0.0 or k.law == 1.0 or kv <= 0.0:
+        return 0.0
+    a = 0.5 * k.rho / (k.cd_o * k.area_o) ** 2
+    if k.law == 2.0:
+        a += 0.5 * k.rho / (k.cd_valve * area_v) ** 2
+    pg, dpg = _gallery(qp, k)
+    do, ddo = _ofca(qp, k)
+    c = kv * (pg + do)
+    if pg <= 0.0 or c <= 0.0:
+        return 0.0
+    half_curvature = 3.0 * (k.g3 + k.o3) * qp + k.g2 + k.o2
+    a2 = kv * (a - half_curvature)
+    b = 1.0 + kv * (dpg + ddo)
+    disc = b * b + 4.0 * a2 * c
+    if disc < 0.0 or b + math.sqrt(disc) <= 0.0:
+        return 0.0
+    guess = 2.0 * c / (b + math.sqrt(disc))
+    return guess if 0.0 < guess < qp else 0.0
+
+
 def control_flow(qp, h, k):
     """(Q_c, dP_orifice, Q_engine, P_g, P1) with Q_c = split(P1(Q_p - Q_c), h) (system.control_flow)."""
     if h <= 0.0:
@@ -183,21 +235,25 @@ def control_flow(qp, h, k):
         q, dp = split(pg + do, h, k)
         return q, dp, qp, pg, pg + do
     area_v, kv = _window(h, k)  # the opening is fixed during the iteration
-    qc, lo, hi = 0.0, 0.0, qp
+    qc, lo, hi = _control_flow_guess(qp, area_v, kv, k), 0.0, qp
     for _ in range(50):
         qe = qp - qc
         pg, dpg = _gallery(qe, k)
         do, ddo = _ofca(qe, k)
         p1 = pg + do
-        q, _ = _split_window(p1, area_v, kv, k)
-        dp1 = 1e-7 * max(p1, 1.0)
-        q2, _ = _split_window(p1 + dp1, area_v, kv, k)
+        if k.wuest == 0.0:  # the slope in closed form
+            q, dq = _split_slope(p1, area_v, kv, k)
+        else:  # C_d(Re) iterates inside the split: a difference quotient
+            q, _ = _split_window(p1, area_v, kv, k)
+            dp1 = 1e-7 * max(p1, 1.0)
+            q2, _ = _split_window(p1 + dp1, area_v, kv, k)
+            dq = (q2 - q) / dp1
         f = qc - q
         if f < 0.0:
             lo = qc
         elif f > 0.0:
             hi = qc
-        slope = 1.0 + (q2 - q) / dp1 * (dpg + ddo)
+        slope = 1.0 + dq * (dpg + ddo)
         new = qc - f / slope
         if new <= lo or new >= hi:
             new = 0.5 * (lo + hi)

@@ -54,3 +54,43 @@ def test_spool_equilibrium_pressure_is_preload_over_area(reference_system):
     """Cracking: P_g A_s = k_s x_s0 -> ~3.0 bar on the reference set (spec §4)."""
     s = reference_system.pump.spool
     assert s.spring_rate * s.precompression / s.area == pytest.approx(2.9975e5, rel=1e-4)
+
+
+@pytest.mark.parametrize("law", ["poiseuille", "orifice", "combined"])
+def test_split_slope_is_the_derivative_of_the_split(reference_pump, law):
+    """The closed-form dQ/dP1 of the control-flow Newton iteration against a central difference."""
+    k = PumpSystem(with_overrides(reference_pump, {"valve.flow_law": law})).constants
+    for h in (2e-5, 4e-4, 1.2e-3):
+        area, kv = kernels._window(h, k)
+        for p1 in (2e4, 3e5, 8e5):
+            q, dq = kernels._split_slope(p1, area, kv, k)
+            assert q == kernels._split_window(p1, area, kv, k)[0]          # the same flow, term for term
+            step = 1e-4 * p1
+            diff = (kernels._split_window(p1 + step, area, kv, k)[0]
+                    - kernels._split_window(p1 - step, area, kv, k)[0]) / (2 * step)
+            assert dq == pytest.approx(diff, rel=1e-7)
+
+
+@pytest.mark.parametrize("law", ["poiseuille", "combined"])
+def test_control_flow_guess_solves_the_quadratic_case(reference_pump, law):
+    """With P1(Q) at most quadratic (the reference circuit) the Newton start is the root itself."""
+    system = PumpSystem(with_overrides(reference_pump, {"valve.flow_law": law}))
+    k = system.constants
+    for qp in (2e-4, 6e-4, 1.2e-3):
+        for h in (5e-5, 6e-4, 1.4e-3):
+            area, kv = kernels._window(h, k)
+            guess = kernels._control_flow_guess(qp, area, kv, k)
+            qc = kernels.control_flow(qp, h, k)[0]
+            assert 0.0 < qc < qp
+            assert guess == pytest.approx(qc, rel=1e-10)
+
+
+def test_control_flow_guess_falls_back_where_it_does_not_apply(reference_pump):
+    """Turbulent window law or C_d(Re): Newton starts from zero, and still converges."""
+    for variant in ({"valve.flow_law": "orifice"}, {"orifice.cd_model": "wuest"}):
+        system = PumpSystem(with_overrides(reference_pump, variant))
+        k = system.constants
+        area, kv = kernels._window(6e-4, k)
+        assert kernels._control_flow_guess(6e-4, area, kv, k) == 0.0
+        qc, dpo, qe, pg, p1 = kernels.control_flow(6e-4, 6e-4, k)
+        assert qc == pytest.approx(kernels.split(p1, 6e-4, k)[0], rel=1e-12)
