@@ -14,7 +14,6 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.integrate import solve_ivp
 
 from .profiles import SpeedProfile
 from .system import PumpSystem, SPOOL, RING
@@ -24,6 +23,12 @@ __all__ = ["SolverOptions", "Trajectory", "integrate", "output_grid", "FREE", "L
 FREE, LOWER, UPPER = 0, 1, 2
 BODY_NAMES = ("spool", "ring")
 STATUS_OK, STATUS_FAILED, STATUS_TIMEOUT, STATUS_CHATTER = 0, -1, -2, -3
+
+
+def _solve_ivp():
+    """scipy's solve_ivp, imported on first use (~0.5 s that a fast-solver worker does not pay)."""
+    from scipy.integrate import solve_ivp
+    return solve_ivp
 
 
 class SolverTimeout(RuntimeError):
@@ -235,7 +240,7 @@ def integrate(system: PumpSystem, profile: SpeedProfile, output_rate_hz: float =
                 if t_b - t_c < 1e-9 * STABILITY_CHUNK_S:
                     t_c = t_b
                 max_step = min(options.max_step_s, stability_cap(system, speed(t), y, held))
-                sol = solve_ivp(fun, (t, t_c), y, method=options.method, rtol=options.rtol, atol=atol,
+                sol = _solve_ivp()(fun, (t, t_c), y, method=options.method, rtol=options.rtol, atol=atol,
                                 events=event_fns, dense_output=True, max_step=max_step,
                                 first_step=None if last_h is None else min(last_h, t_c - t, max_step))
                 nfev += sol.nfev

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import numpy as np
 import pandas as pd
-from scipy.optimize import brentq
 
 from .system import PumpSystem, output_frame
 
@@ -27,6 +26,8 @@ def _bracketed_root(fun, lo, hi):
     f_hi = fun(hi)
     if f_hi >= 0.0:
         return hi
+    from scipy.optimize import brentq   # on use: simulate() need not load scipy.optimize
+
     return brentq(fun, lo, hi, xtol=_XTOL, rtol=4 * np.finfo(float).eps, maxiter=200)
 
 
