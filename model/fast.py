@@ -864,11 +864,10 @@ def _build(kernels_digest: str):
             while gi < n_grid:
                 out[gi, :] = y
                 gi += 1
-        _release(fbuf, cbuf, ibuf, bbuf)  # the last use of the buffers behind the views
+        nfev = int(ctl[_NFEV])
+        _release(fbuf, cbuf, ibuf, bbuf)  # the last use of the buffers: no view is read after this
         return (out_owned, step_t_owned[:ns].copy(), step_y_owned[:ns].copy(), smp_t_owned[:nsm].copy(),
-                smp_y_owned[:nsm].copy(),
-                ev_t[:nev].copy(), ev_c[:nev].copy(), status,
-                t_stop, nsteps, int(ctl[_NFEV]))
+                smp_y_owned[:nsm].copy(), ev_t[:nev].copy(), ev_c[:nev].copy(), status, t_stop, nsteps, nfev)
 
     @numba.njit(cache=True, error_model="numpy")
     def points(kc, table, speed_rpm, states):

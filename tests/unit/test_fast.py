@@ -192,6 +192,18 @@ def test_grid_is_the_reference_output_grid(dyno):
     assert np.isfinite(dyno.states).all()
 
 
+def test_buffers_grow_and_outlive_their_views(dyno):
+    """The dyno run outgrows the first step (1024) and sample (4096) buffers; every value that
+    run() returns is read while the buffers behind its reference-count-free views are alive."""
+    n = dyno.nsteps
+    assert n > 1024 and len(dyno.sample_time_s) == 1 + n * (len(fast._FRACTIONS) + 1) > 4096
+    assert len(dyno.step_time_s) == n + 1 and dyno.step_time_s[-1] == 600.0
+    assert np.all(np.diff(dyno.step_time_s) > 0) and np.all(np.diff(dyno.sample_time_s) >= 0)
+    np.testing.assert_array_equal(dyno.sample_states[4::4], dyno.step_states[1:])
+    assert dyno.nfev >= 3 * n        # at least one Newton iteration (3 stages) per step
+    np.testing.assert_allclose(dyno.states[-1], dyno.step_states[-1], rtol=1e-12, atol=1e-15)
+
+
 # -- the unstable loop -----------------------------------------------------------------------------
 @pytest.mark.parametrize("rtol", [1e-3, 1e-4])
 def test_thesis_damping_develops_its_limit_cycle_even_at_loose_tolerance(reference_pump, rtol):
