@@ -420,10 +420,14 @@ def load_pump(path: str | Path) -> Pump:
 def to_dict(pump: Pump) -> dict[str, Any]:
     """Plain mapping with the spec §4 keys (round-trips through :func:`pump_from_dict`)."""
     out: dict[str, Any] = {"name": pump.name, "description": pump.description}
-    for name in SECTIONS:
-        section = dataclasses.asdict(getattr(pump, name))
-        out[name] = {k: (list(v) if isinstance(v, tuple) else v) for k, v in section.items()}
+    for name in SECTIONS:  # sections are flat: a shallow copy (dataclasses.asdict deep-copies, ~0.3 ms a pump)
+        section = getattr(pump, name)
+        out[name] = {f.name: _plain(getattr(section, f.name)) for f in dataclasses.fields(section)}
     return out
+
+
+def _plain(value: Any) -> Any:
+    return list(value) if isinstance(value, tuple) else value
 
 
 def numeric_keys(pump: Pump) -> list[str]:

@@ -85,11 +85,16 @@ def test_fast_and_reference_ripple_agree_where_the_fast_solver_steps_sparsely(re
 def test_reference_solver_develops_the_limit_cycle_of_an_unstable_design(reference_pump, monkeypatch):
     """Radau at rtol 1e-6 glides along the unstable equilibrium of a lightly damped spool unless its
     step is capped by the unstable eigenvalues (model.solver.stability_cap); the fast solver,
-    which caps the same way, and the capped reference then agree on the limit cycle."""
+    which caps the same way, and the capped reference then agree on the limit cycle.
+
+    The ramp (330 rpm/s) ends at 9 s: the capped solvers oscillate from ~8.0 s on, the uncapped
+    reference glides until ~9.8 s (where rounding noise finally grows: a change of the kernels
+    in the last bits moved that point from beyond 10 s to 9.8 s).
+    """
     import model.solver as solver_module
 
     pump = with_overrides(reference_pump, {"spool.damping": 5.0})
-    scenario = Scenario(table([0.0, 10.0], [700.0, 4000.0]), 10.0)
+    scenario = Scenario(table([0.0, 9.0], [700.0, 3670.0]), 10.0)
     capped = simulate(pump, scenario, solver="reference")
     fast = simulate(pump, scenario, solver="fast")
     monkeypatch.setattr(solver_module, "STABILITY_CAP", np.inf)
