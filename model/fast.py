@@ -169,6 +169,11 @@ def _borrowed(typingctx, arr):
     return arr(arr), codegen
 
 
+if numba.config.DISABLE_JIT:  # plain Python (debugging): views need no borrowing
+    def _borrowed(arr):  # noqa: F811
+        return arr
+
+
 # -- small dense linear algebra ----------------------------------------------------------------
 @_jit
 def _lu_factor(a, piv):

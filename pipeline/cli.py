@@ -14,9 +14,9 @@ import pandas as pd
 import typer
 
 from . import store
-from .runner import OverviewOptions, run_study, unique_cases
+from .runner import OverviewOptions, Prestart, run_study, unique_cases
 from .store import LockError, PathError
-from .study import Study, StudyError, load_study, parse_overrides
+from .study import Study, StudyError, check_runs, load_study, parse_overrides
 
 app = typer.Typer(no_args_is_help=True, add_completion=False, pretty_exceptions_enable=False,
                   help="Batch design-of-experiments runs of the VDOP model (Celebi 2013).")
@@ -44,9 +44,9 @@ def _fail(message: str) -> typer.Exit:
     return typer.Exit(EXIT_BAD_INPUT)
 
 
-def _load(path: Path, sets: list[str] | None) -> Study:
+def _load(path: Path, sets: list[str] | None, expand: bool = True) -> Study:
     try:
-        return load_study(path, parse_overrides(sets or []))
+        return load_study(path, parse_overrides(sets or []), expand=expand)
     except StudyError as err:
         raise _fail(str(err)) from None
 
@@ -94,20 +94,27 @@ def run(
     set_: SetOption = None,
 ) -> None:
     """Run a study; finished runs are skipped, so an interrupted study resumes."""
-    study = _load(study_file, set_)
+    study = _load(study_file, set_, expand=False)
     if jobs is not None and not (jobs >= 1 or jobs == -1):
         raise _fail(f"--jobs: got {jobs}; allowed: an integer >= 1, or -1 for all cores")
     try:
         layout = store.study_layout(store.results_root(out), study.name)
     except PathError as err:
         raise _fail(f"{study_file}: {err}") from None
+    # the workers start now and warm up while the design is checked, expanded and planned
+    prestart = Prestart(study, jobs if jobs is not None else study.jobs, backend.value)
     try:
+        check_runs(study)
         outcome = run_study(study, layout, jobs=jobs, force=force, rerun_failed=rerun_failed,
                             backend=backend.value, recordings=not no_rrd, rrd_per_run=rrd_per_run or None,
                             overview=OverviewOptions(max_runs=rrd_max_runs, decimate_to=rrd_decimate),
-                            argv=sys.argv)
+                            argv=sys.argv, prestart=prestart)
+    except StudyError as err:
+        raise _fail(str(err)) from None
     except LockError as err:
         raise _fail(str(err)) from None
+    finally:
+        prestart.cancel()
     _summary(study, layout, outcome)
     if outcome.interrupted:
         typer.echo("interrupted: finished runs are saved; run the same command again to resume", err=True)

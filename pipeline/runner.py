@@ -18,6 +18,7 @@ import platform
 import subprocess
 import sys
 import time
+import warnings
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from importlib import metadata
@@ -35,7 +36,7 @@ from .designs import RunCase, file_digest
 from .store import StudyLayout
 from .study import Study
 
-__all__ = ["RunTask", "RunOutcome", "StudyOutcome", "BACKENDS", "execute", "plan", "run_study",
+__all__ = ["RunTask", "RunOutcome", "StudyOutcome", "BACKENDS", "Prestart", "execute", "plan", "run_study",
            "write_study_overview", "RRD_PER_RUN_MAX", "STATUS_INVALID"]
 
 STATUS_INVALID = "invalid"
@@ -211,6 +212,59 @@ def _inline(tasks: list[RunTask], jobs: int) -> Iterator[RunOutcome]:
 BACKENDS = {"loky": _loky, "dask": _dask, "inline": _inline}
 
 
+def _warm_worker(pump: Any, solver: str) -> int:
+    """What a worker loads before its first run: the imports, and the solver's compiled code.
+
+    A 50 ms constant-speed run of the study's base pump; its result is thrown away, and a
+    failure here only means that the first real run pays the loading instead.
+    """
+    from model.profiles import table
+
+    try:
+        simulate(pump, Scenario(table([0.0, 0.05], [1000.0, 1000.0]), 100.0), solver=solver)
+    except Exception:   # noqa: BLE001 - the real runs report whatever this was
+        pass
+    return os.getpid()
+
+
+class Prestart:
+    """loky workers started, and warmed up, while this process still expands and plans the study.
+
+    A worker needs ~1 s to start, import pandas/pyarrow/numba and load the compiled solver; the
+    study's expansion (SciPy's samplers, one pump per case, run ids) takes about as long.  joblib
+    dispatches the warm-up tasks at once and keeps the workers for the next ``Parallel`` call
+    with the same settings, which is the run loop's.  Nothing starts for ``jobs`` 1 (its own
+    one-worker pool) or for other backends.
+    """
+
+    def __init__(self, study: Study, jobs: int, backend: str):
+        self._pending = None
+        if backend != "loky" or jobs == 1:
+            return
+        from joblib import Parallel, delayed, parallel_config
+
+        workers = jobs if jobs > 0 else (os.cpu_count() or 1)
+        with parallel_config(backend="loky", inner_max_num_threads=1):   # the run loop's settings
+            self._pending = Parallel(n_jobs=jobs, return_as="generator_unordered")(
+                delayed(_warm_worker)(study.pump, study.solver) for _ in range(workers))
+
+    def wait(self) -> set[int]:
+        """Until every warm-up task is back (the run loop then gets the same, warm workers).
+
+        Returns the process ids that ran a warm-up (one worker may have taken several).
+        """
+        pending, self._pending = self._pending, None
+        return set(pending) if pending is not None else set()
+
+    def cancel(self) -> None:
+        """Stop the warm-up (nothing to run, or an error): joblib aborts it and ends the workers."""
+        pending, self._pending = self._pending, None
+        if pending is not None:
+            with warnings.catch_warnings():     # joblib's "tasks executed but not used": intended here
+                warnings.simplefilter("ignore", UserWarning)
+                pending.close()
+
+
 def _outcomes(tasks: list[RunTask], jobs: int, backend: str) -> Iterator[RunOutcome]:
     if backend not in BACKENDS:
         raise ValueError(f"backend: got {backend!r}; allowed: {', '.join(BACKENDS)}")
@@ -247,17 +301,32 @@ class Progress:
 def run_study(study: Study, layout: StudyLayout, *, jobs: int | None = None, force: bool = False,
               rerun_failed: bool = False, backend: str = "loky", recordings: bool = True,
               rrd_per_run: bool | None = None, overview: OverviewOptions | None = None,
-              progress: TextIO | None = sys.stderr, argv: list[str] | None = None) -> StudyOutcome:
+              progress: TextIO | None = sys.stderr, argv: list[str] | None = None,
+              prestart: Prestart | None = None) -> StudyOutcome:
     """Execute the runs of ``study`` that are not done and rebuild its results folder.
 
     ``recordings`` False skips every .rrd; ``rrd_per_run`` None follows the study (default: per-run
-    recordings when the study has <= RRD_PER_RUN_MAX runs); ``overview`` limits study.rrd.  KeyboardInterrupt is absorbed into
-    ``interrupted=True`` after the results folder is made consistent; other errors propagate.
+    recordings when the study has <= RRD_PER_RUN_MAX runs); ``overview`` limits study.rrd;
+    ``prestart`` the workers started earlier for this study (by default they start here, before
+    the study is expanded).  KeyboardInterrupt is absorbed into ``interrupted=True`` after the
+    results folder is made consistent; other errors propagate.
     """
     started_at, t0 = _now(), time.perf_counter()
+    jobs = jobs if jobs is not None else study.jobs
+    prestart = prestart or Prestart(study, jobs, backend)
+    try:
+        return _run_study(study, layout, jobs, force, rerun_failed, backend, recordings, rrd_per_run, overview,
+                          progress, argv, prestart, started_at, t0)
+    finally:
+        prestart.cancel()     # after an error too: no warm-up left running
+
+
+def _run_study(study: Study, layout: StudyLayout, jobs: int, force: bool, rerun_failed: bool, backend: str,
+               recordings: bool, rrd_per_run: bool | None, overview: OverviewOptions | None,
+               progress: TextIO | None, argv: list[str] | None, prestart: Prestart, started_at: str,
+               t0: float) -> StudyOutcome:
     all_cases = study.run_cases()
     cases = unique_cases(all_cases)
-    jobs = jobs if jobs is not None else study.jobs
     per_run = rrd_per_run if rrd_per_run is not None else study.rrd_per_run
     per_run = recordings and (per_run if per_run is not None else len(cases) <= RRD_PER_RUN_MAX)
     with store.study_lock(layout):
@@ -276,6 +345,9 @@ def run_study(study: Study, layout: StudyLayout, *, jobs: int | None = None, for
         store.write_manifest(layout, {**manifest, "complete": False})
         complete = False
         try:
+            if tasks:
+                prestart.wait()
+            prestart.cancel()
             for result in _outcomes(tasks, jobs, backend):
                 outcome.executed += 1
                 if meter:

@@ -34,7 +34,7 @@ from model.profiles import ProfileError, profile_from_dict
 from . import designs
 from .designs import Case, DesignError, Factor, RunCase
 
-__all__ = ["StudyError", "Study", "load_study", "parse_overrides", "STUDY_KEYS", "SAFE_NAME"]
+__all__ = ["StudyError", "Study", "load_study", "check_runs", "parse_overrides", "STUDY_KEYS", "SAFE_NAME"]
 
 STUDY_KEYS = ("name", "description", "pump", "scenario", "factors", "design", "seed", "jobs", "solver",
               "solver_options", "timeout_s", "measured", "rrd_per_run")
@@ -185,8 +185,12 @@ def _is_number(value: Any) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
 
 
-def load_study(path: str | Path, overrides: Mapping[str, Any] | None = None) -> Study:
-    """Read and validate a whole study file; raises :class:`StudyError` on the first problem."""
+def load_study(path: str | Path, overrides: Mapping[str, Any] | None = None, *, expand: bool = True) -> Study:
+    """Read and validate a whole study file; raises :class:`StudyError` on the first problem.
+
+    ``expand`` False skips the last check, that the design expands to at least one run (it
+    imports SciPy's samplers and builds every case); call :func:`check_runs` later.
+    """
     source = Path(path)
     if not source.is_file():
         raise StudyError(source, "<file>", "no such study file")
@@ -201,7 +205,12 @@ def load_study(path: str | Path, overrides: Mapping[str, Any] | None = None) -> 
                                                 f"got {type(data).__name__}")
     for key, value in (overrides or {}).items():
         _apply_override(data, key, value)
-    return _Loader(source.resolve(), data).study()
+    return _Loader(source.resolve(), data).study(expand=expand)
+
+
+def check_runs(study: Study) -> None:
+    """The design check that ``load_study(..., expand=False)`` skipped."""
+    _Loader(study.source, study.raw).check_runs(study)
 
 
 class _Loader:
@@ -213,7 +222,7 @@ class _Loader:
     def error(self, key: str, message: str) -> StudyError:
         return StudyError(self.source, key, message)
 
-    def study(self) -> Study:
+    def study(self, expand: bool = True) -> Study:
         for key in self.data:
             if key not in STUDY_KEYS:
                 raise self.error(str(key), "unknown study key; allowed: " + ", ".join(STUDY_KEYS)
@@ -241,7 +250,8 @@ class _Loader:
             measured_path=measured_path, measured=measured, rrd_per_run=self._optional_bool("rrd_per_run"),
             description=str(self.data.get("description", "")), raw=self.data,
         )
-        self._check_runs(study)
+        if expand:
+            self.check_runs(study)
         return study
 
     # -- sections ---------------------------------------------------------------------------
@@ -441,7 +451,7 @@ class _Loader:
             raise self.error(key, f"got {value!r}; allowed: true, false or null")
         return value
 
-    def _check_runs(self, study: Study) -> None:
+    def check_runs(self, study: Study) -> None:
         try:
             n = len(study.cases())
         except (ValueError, ArithmeticError) as err:   # e.g. SALib rejecting an option combination

@@ -169,3 +169,15 @@ def test_dask_backend_equals_loky(in_tmp, solver):
     pd.testing.assert_frame_equal(in_tmp.comparable(pd.read_parquet(a / "runs.parquet")),
                                   in_tmp.comparable(pd.read_parquet(b / "runs.parquet")), check_exact=True)
     pd.testing.assert_frame_equal(in_tmp.timeseries(a), in_tmp.timeseries(b), check_exact=True)
+
+
+def test_a_design_that_expands_to_nothing_exits_2_after_the_workers_started(in_tmp, monkeypatch):
+    """``run`` checks the expansion after starting the workers (pipeline.runner.Prestart): the
+    error is still the study file's, and nothing is written."""
+    from pipeline.study import Study
+
+    monkeypatch.setattr(Study, "cases", lambda self: [])
+    path = in_tmp.write_study()
+    done = invoke("run", path, "--jobs", "2")
+    assert done.exit_code == 2 and "design: expands to no runs" in done.output
+    assert sorted(p.name for p in in_tmp.tmp_path.iterdir()) == ["study.yaml"]

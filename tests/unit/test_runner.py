@@ -145,3 +145,36 @@ def test_measured_trace_gives_error_metrics(doe, small):
     others = table.iloc[1:]
     assert (others["rmse_pa"] > 1e3).all() and (others["max_error_pa"] >= others["rmse_pa"]).all()
     assert table["run_id"].iloc[0] != base.run_id          # the trace is part of the run's inputs
+
+
+# ----------------------------------------------------------------------------- prestart
+
+
+def test_prestarted_workers_are_the_ones_the_run_loop_gets(small):
+    """joblib keeps the loky workers for a later Parallel call with the same settings: the warm-up
+    is only worth it if the run loop's tasks land on the processes that warmed up."""
+    import os
+
+    from joblib import Parallel, delayed, parallel_config
+
+    warm = runner.Prestart(small, 2, "loky").wait()
+    assert warm and os.getpid() not in warm
+    with parallel_config(backend="loky", inner_max_num_threads=1):      # the run loop's settings
+        used = set(Parallel(n_jobs=2)(delayed(os.getpid)() for _ in range(8)))
+    assert used & warm
+
+
+def test_prestart_only_for_a_loky_pool(small):
+    assert runner.Prestart(small, 1, "loky").wait() == set()        # --jobs 1: its own one-worker pool
+    assert runner.Prestart(small, 2, "inline").wait() == set()
+    assert runner.Prestart(small, 2, "dask").wait() == set()
+
+
+def test_a_finished_study_cancels_the_warm_up(doe, small):
+    layout = StudyLayout(doe.tmp_path / "out")
+    first = run_study(small, layout, jobs=2, recordings=False, progress=None)
+    assert first.executed == 3
+    prestart = runner.Prestart(small, 2, "loky")
+    again = run_study(small, layout, jobs=2, recordings=False, progress=None, prestart=prestart)
+    assert again.executed == 0 and again.skipped == 3
+    assert prestart._pending is None and prestart.wait() == set()   # closed, not waited for
