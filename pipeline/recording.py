@@ -284,10 +284,14 @@ def decimation_indices(n_samples: int, max_samples: int | None) -> np.ndarray:
     return np.unique(np.rint(np.linspace(0, n_samples - 1, max_samples)).astype(np.int64))
 
 
+def recorded_columns() -> list[str]:
+    """The time-series columns a recording reads: ``time_s`` and one per signal."""
+    return ["time_s", *dict.fromkeys(s.column for s in SIGNALS)]
+
+
 def check_timeseries(timeseries: pd.DataFrame, run_id: str) -> None:
     """Raise ``ValueError`` naming the run and the missing columns if any are absent."""
-    needed = ["time_s", *(s.column for s in SIGNALS)]
-    missing = [c for c in needed if c not in timeseries.columns]
+    missing = [c for c in recorded_columns() if c not in timeseries.columns]
     if missing:
         raise ValueError(f"time series of run {run_id!r} lacks columns {missing}")
 

@@ -453,9 +453,11 @@ def write_study_overview(study: Study, layout: StudyLayout, cases: list[RunCase]
     ok = table[table["status"] == "ok"]
     factor_keys = [f.key for f in study.factors]
 
+    columns = recording.recorded_columns()   # half the stored columns: half the reading
+
     def runs() -> Iterable[Any]:
         for run_id, label in zip(ok["run_id"], ok["label"]):
-            frame = pd.read_parquet(layout.timeseries_path(run_id))
+            frame = pd.read_parquet(layout.timeseries_path(run_id), columns=columns)
             yield recording.RunSeries(run_id=run_id, label=label, timeseries=frame,
                                       colour_key=colour.get(run_id, 0.5))
 

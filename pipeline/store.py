@@ -25,6 +25,7 @@ import os
 import re
 import uuid
 from dataclasses import dataclass
+from functools import lru_cache
 from pathlib import Path
 from typing import Any, Callable, Iterable, Iterator, Mapping
 
@@ -168,19 +169,24 @@ def _write_text(path: Path, text: str, *, fsync: bool = False) -> Path:
 
 def write_timeseries(path: Path, run_id: str, frame: pd.DataFrame, units: Mapping[str, str]) -> int:
     """One run's time series with a leading ``run_id`` column and units in field metadata."""
-    columns = {"run_id": pa.array([run_id] * len(frame), type=pa.string())}
-    fields = [pa.field("run_id", pa.string())]
+    names = tuple(frame.columns)                     # a tuple once: iterating pandas' string Index is slow
+    schema = _timeseries_schema(names, tuple((name, units.get(name)) for name in names))
     values = frame.to_numpy(dtype=float)             # one call: pandas indexing costs ~0.1 ms a column
-    for j, name in enumerate(frame.columns):
-        columns[name] = pa.array(values[:, j], type=pa.float64())
-        unit = units.get(name)
-        fields.append(pa.field(name, pa.float64(), metadata={"unit": unit} if unit else None))
-    table = pa.Table.from_arrays(list(columns.values()), schema=pa.schema(fields))
+    columns = [pa.repeat(pa.scalar(run_id, pa.string()), len(frame))]
+    columns += [pa.array(values[:, j], type=pa.float64()) for j in range(len(names))]
+    table = pa.Table.from_arrays(columns, schema=schema)
     # floats byte-stream-split (then snappy): 4x faster to write than pyarrow's default dictionary
     # encoding of every column, and ~25 % smaller; only the constant run_id is dictionary-encoded
-    encoding = {name: "BYTE_STREAM_SPLIT" for name in frame.columns}
+    encoding = {name: "BYTE_STREAM_SPLIT" for name in names}
     atomic_write(path, lambda tmp: pq.write_table(table, tmp, use_dictionary=["run_id"], column_encoding=encoding))
     return table.num_rows
+
+
+@lru_cache(maxsize=16)
+def _timeseries_schema(names: tuple[str, ...], units: tuple[tuple[str, str | None], ...]) -> pa.Schema:
+    unit = dict(units)
+    return pa.schema([pa.field("run_id", pa.string())]
+                     + [pa.field(n, pa.float64(), metadata={"unit": unit[n]} if unit[n] else None) for n in names])
 
 
 def _jsonable(value: Any) -> Any:
