@@ -12,7 +12,6 @@ from __future__ import annotations
 
 from typing import Mapping
 
-import numba
 import numpy as np
 import pandas as pd
 
@@ -43,9 +42,24 @@ def _first_speed(mask, speed):
     return float(speed[idx[0]]) if len(idx) else np.nan
 
 
-@numba.njit(cache=True)
 def _swings(p, threshold):
-    """Number of reversals of p that exceed threshold (hysteresis turning-point count)."""
+    """Number of reversals of p that exceed threshold (hysteresis turning-point count).
+
+    Compiled by numba on first use (and cached), so that importing the metrics -- the study's
+    main process does -- does not load numba.
+    """
+    global _swings_compiled
+    if _swings_compiled is None:
+        import numba
+
+        _swings_compiled = numba.njit(cache=True)(_count_swings)
+    return _swings_compiled(p, threshold)
+
+
+_swings_compiled = None
+
+
+def _count_swings(p, threshold):
     count, direction = 0, 0
     extreme = p[0] if len(p) else 0.0
     for value in p:
