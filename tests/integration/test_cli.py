@@ -181,3 +181,25 @@ def test_a_design_that_expands_to_nothing_exits_2_after_the_workers_started(in_t
     done = invoke("run", path, "--jobs", "2")
     assert done.exit_code == 2 and "design: expands to no runs" in done.output
     assert sorted(p.name for p in in_tmp.tmp_path.iterdir()) == ["study.yaml"]
+
+
+def test_fast_solver_resume_equals_an_uninterrupted_run(in_tmp):
+    """A fast-solver study whose runs are too quick to interrupt mid-way: half of its records
+    (what marks a run done) and their series are deleted, as if it had been stopped; running it
+    again, with another --jobs, must give the same table and series, bit for bit."""
+    path = in_tmp.write_study(factors={"spool.spring_rate": {"scale": [0.75, 1, 1.25]},
+                                       "ring.spring_rate": {"scale": [0.5, 1, 2]}}, solver="fast")
+    assert invoke("run", path, "--no-rrd", "--jobs", "2", "--out", "whole").exit_code == 0
+    assert invoke("run", path, "--no-rrd", "--jobs", "2", "--out", "cut").exit_code == 0
+    whole, cut = (in_tmp.tmp_path / d / "small" for d in ("whole", "cut"))
+    records = sorted((cut / "records").glob("*.json"))
+    for record in records[::2]:
+        record.unlink()
+        (cut / "timeseries" / f"{record.stem}.parquet").unlink()
+    again = invoke("run", path, "--no-rrd", "--jobs", "1", "--out", "cut")
+    assert again.exit_code == 0
+    done = len(records) - len(records[::2])
+    assert f"{len(records[::2])} run now, {done} already done" in again.output
+    pd.testing.assert_frame_equal(in_tmp.comparable(pd.read_parquet(whole / "runs.parquet")),
+                                  in_tmp.comparable(pd.read_parquet(cut / "runs.parquet")), check_exact=True)
+    pd.testing.assert_frame_equal(in_tmp.timeseries(whole), in_tmp.timeseries(cut), check_exact=True)
