@@ -151,7 +151,7 @@ def _split_cd(p1, area_v, kv, cd, k):
 
 
 def _split_slope(p1, area_v, kv, k):
-    """(Q, dQ/dP1) of _split_cd with the constant restrictor C_d (the same Q, term for term)."""
+    """(Q, dQ/dP1) of _split_cd with the constant restrictor C_d (eqs 2.12-2.13; the same Q, term for term)."""
     a_o = 0.5 * k.rho / (k.cd_o * k.area_o) ** 2
     if area_v <= 0.0 or p1 <= 0.0:
         return 0.0, 0.0
@@ -195,7 +195,7 @@ def _split_window(p1, area_v, kv, k):
 
 
 def _control_flow_guess(qp, area_v, kv, k):
-    """Newton's start for Q_c: exact when P1(Q) is at most quadratic and the laws are laminar-in-series.
+    """Newton's start for Q_c (eqs 2.11-2.13): exact when P1(Q) is at most quadratic, laminar-in-series.
 
     With the constant restrictor C_d, the Poiseuille and combined window laws both read
     K a Q^2 + Q - K P1 = 0 (a = a_o, or a_o + a_v); P1(Q_p - Q) to second order about Q_p then

@@ -14,7 +14,7 @@ import pandas as pd
 import typer
 
 from . import store
-from .runner import OverviewOptions, Prestart, run_study, unique_cases
+from .runner import OverviewOptions, Prestart, probably_complete, run_study, unique_cases
 from .store import LockError, PathError
 from .study import Study, StudyError, check_runs, load_study, parse_overrides
 
@@ -101,8 +101,10 @@ def run(
         layout = store.study_layout(store.results_root(out), study.name)
     except PathError as err:
         raise _fail(f"{study_file}: {err}") from None
-    # the workers start now and warm up while the design is checked, expanded and planned
-    prestart = Prestart(study, jobs if jobs is not None else study.jobs, backend.value)
+    # the workers start now and warm up while the design is checked, expanded and planned,
+    # unless this very study finished last time (then there is most likely nothing to run)
+    done_before = not (force or rerun_failed or set_) and probably_complete(study, layout)
+    prestart = None if done_before else Prestart(study, jobs if jobs is not None else study.jobs, backend.value)
     try:
         check_runs(study)
         outcome = run_study(study, layout, jobs=jobs, force=force, rerun_failed=rerun_failed,
@@ -114,7 +116,8 @@ def run(
     except LockError as err:
         raise _fail(str(err)) from None
     finally:
-        prestart.cancel()
+        if prestart is not None:
+            prestart.close()
     _summary(study, layout, outcome)
     if outcome.interrupted:
         typer.echo("interrupted: finished runs are saved; run the same command again to resume", err=True)

@@ -18,7 +18,6 @@ import platform
 import subprocess
 import sys
 import time
-import warnings
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from importlib import metadata
@@ -36,7 +35,7 @@ from .designs import RunCase, file_digest
 from .store import StudyLayout
 from .study import Study
 
-__all__ = ["RunTask", "RunOutcome", "StudyOutcome", "BACKENDS", "Prestart", "execute", "plan", "run_study",
+__all__ = ["RunTask", "RunOutcome", "StudyOutcome", "BACKENDS", "Prestart", "probably_complete", "execute", "plan", "run_study",
            "write_study_overview", "RRD_PER_RUN_MAX", "STATUS_INVALID"]
 
 STATUS_INVALID = "invalid"
@@ -251,18 +250,27 @@ class Prestart:
     def wait(self) -> set[int]:
         """Until every warm-up task is back (the run loop then gets the same, warm workers).
 
-        Returns the process ids that ran a warm-up (one worker may have taken several).
+        Returns the process ids that ran a warm-up (one worker may have taken several).  A
+        warm-up that failed (a worker that died, say) is ignored: the run loop starts fresh ones.
         """
         pending, self._pending = self._pending, None
-        return set(pending) if pending is not None else set()
+        if pending is None:
+            return set()
+        try:
+            return set(pending)
+        except Exception:   # noqa: BLE001 - see above
+            return set()
 
-    def cancel(self) -> None:
-        """Stop the warm-up (nothing to run, or an error): joblib aborts it and ends the workers."""
-        pending, self._pending = self._pending, None
-        if pending is not None:
-            with warnings.catch_warnings():     # joblib's "tasks executed but not used": intended here
-                warnings.simplefilter("ignore", UserWarning)
-                pending.close()
+    close = wait   # waiting is the clean way out: closing joblib's generator early races loky's queue
+
+
+def probably_complete(study: Study, layout: StudyLayout) -> bool:
+    """Whether the last invocation finished this same study (its manifest says so, with the same
+    study, pump, profile and measured-trace files and model version).  Only decides whether
+    workers are worth starting early; the records still decide what runs."""
+    manifest = store.read_manifest(layout)
+    return bool(manifest and manifest.get("complete") and manifest.get("hashes") == _hashes(study)
+                and (manifest.get("versions") or {}).get("model") == MODEL_VERSION)
 
 
 def _outcomes(tasks: list[RunTask], jobs: int, backend: str) -> Iterator[RunOutcome]:
@@ -307,23 +315,23 @@ def run_study(study: Study, layout: StudyLayout, *, jobs: int | None = None, for
 
     ``recordings`` False skips every .rrd; ``rrd_per_run`` None follows the study (default: per-run
     recordings when the study has <= RRD_PER_RUN_MAX runs); ``overview`` limits study.rrd;
-    ``prestart`` the workers started earlier for this study (by default they start here, before
-    the study is expanded).  KeyboardInterrupt is absorbed into ``interrupted=True`` after the
+    ``prestart`` workers started earlier for this study (:class:`Prestart`; the CLI starts them
+    before the study is expanded).  KeyboardInterrupt is absorbed into ``interrupted=True`` after the
     results folder is made consistent; other errors propagate.
     """
     started_at, t0 = _now(), time.perf_counter()
     jobs = jobs if jobs is not None else study.jobs
-    prestart = prestart or Prestart(study, jobs, backend)
     try:
         return _run_study(study, layout, jobs, force, rerun_failed, backend, recordings, rrd_per_run, overview,
                           progress, argv, prestart, started_at, t0)
     finally:
-        prestart.cancel()     # after an error too: no warm-up left running
+        if prestart is not None:
+            prestart.close()     # after an error too: no warm-up left running
 
 
 def _run_study(study: Study, layout: StudyLayout, jobs: int, force: bool, rerun_failed: bool, backend: str,
                recordings: bool, rrd_per_run: bool | None, overview: OverviewOptions | None,
-               progress: TextIO | None, argv: list[str] | None, prestart: Prestart, started_at: str,
+               progress: TextIO | None, argv: list[str] | None, prestart: Prestart | None, started_at: str,
                t0: float) -> StudyOutcome:
     all_cases = study.run_cases()
     cases = unique_cases(all_cases)
@@ -345,9 +353,8 @@ def _run_study(study: Study, layout: StudyLayout, jobs: int, force: bool, rerun_
         store.write_manifest(layout, {**manifest, "complete": False})
         complete = False
         try:
-            if tasks:
+            if prestart is not None:
                 prestart.wait()
-            prestart.cancel()
             for result in _outcomes(tasks, jobs, backend):
                 outcome.executed += 1
                 if meter:
@@ -421,15 +428,21 @@ def _versions() -> dict[str, str | None]:
     return out
 
 
-def _manifest(study: Study, layout: StudyLayout, started_at: str, argv: list[str] | None, backend: str,
-              jobs: int) -> dict[str, Any]:
+def _hashes(study: Study) -> dict[str, str]:
+    """sha256 of the files the study reads: study, pump, speed table and measured trace."""
     hashes = {"study_file": file_digest(study.source), "pump_file": file_digest(study.pump_path)}
-    hashes.update({k: v for k, v in study.hash_context().items() if k == "measured_sha256" and v})
-    profile_hash = study.hash_context()["scenario"]["profile"].get("file_sha256")
+    context = study.hash_context()
+    hashes.update({k: v for k, v in context.items() if k == "measured_sha256" and v})
+    profile_hash = context["scenario"]["profile"].get("file_sha256")
     if profile_hash:
         hashes["profile_file"] = profile_hash
+    return hashes
+
+
+def _manifest(study: Study, layout: StudyLayout, started_at: str, argv: list[str] | None, backend: str,
+              jobs: int) -> dict[str, Any]:
     return {
-        "study": study.resolved(), "seed": study.seed, "hashes": hashes, "versions": _versions(),
+        "study": study.resolved(), "seed": study.seed, "hashes": _hashes(study), "versions": _versions(),
         "git": _git_commit(), "started_at": started_at, "argv": argv or sys.argv,
         "execution": {"backend": backend, "jobs": jobs, "host": platform.node()},
         "layout": {"runs": "runs.parquet", "design": "design.parquet", "timeseries": "timeseries/",

@@ -170,11 +170,15 @@ def test_prestart_only_for_a_loky_pool(small):
     assert runner.Prestart(small, 2, "dask").wait() == set()
 
 
-def test_a_finished_study_cancels_the_warm_up(doe, small):
+def test_a_finished_study_is_recognised_and_a_warm_up_is_closed(doe, small):
     layout = StudyLayout(doe.tmp_path / "out")
-    first = run_study(small, layout, jobs=2, recordings=False, progress=None)
-    assert first.executed == 3
+    assert not runner.probably_complete(small, layout)                     # nothing there yet
     prestart = runner.Prestart(small, 2, "loky")
+    first = run_study(small, layout, jobs=2, recordings=False, progress=None, prestart=prestart)
+    assert first.executed == 3 and prestart._pending is None
+    assert runner.probably_complete(small, layout)                         # so the CLI starts no workers
+    prestart = runner.Prestart(small, 2, "loky")                           # had it started some anyway
     again = run_study(small, layout, jobs=2, recordings=False, progress=None, prestart=prestart)
-    assert again.executed == 0 and again.skipped == 3
-    assert prestart._pending is None and prestart.wait() == set()   # closed, not waited for
+    assert again.executed == 0 and again.skipped == 3 and prestart._pending is None
+    changed = load_study(doe.write_study(factors={"spool.spring_rate": {"scale": [1, 1.5]}}))
+    assert not runner.probably_complete(changed, layout)                   # another study file
