@@ -135,41 +135,28 @@ def _window(h, k):
 
 def _split_cd(p1, area_v, kv, cd, k):
     """(Q, dP_orifice) for a restrictor C_d (see valve.pressure_split)."""
+    q, dp, _ = _split_flow(p1, area_v, kv, cd, k)
+    return q, dp
+
+
+def _split_flow(p1, area_v, kv, cd, k):
+    """(Q, dP_orifice, dQ/dP1) for a restrictor C_d and a window (area, conductance) (eqs 2.11-2.13)."""
     a_o = 0.5 * k.rho / (cd * k.area_o) ** 2
     if area_v <= 0.0 or p1 <= 0.0:
-        return 0.0, 0.0
-    if k.law == 0.0:
-        c = 1.0 / math.sqrt(a_o)
-        s = 2.0 * kv * p1 / (c + math.sqrt(c * c + 4.0 * kv * kv * p1))
-        return c * s, s * s
-    a_v = 0.5 * k.rho / (k.cd_valve * area_v) ** 2
-    if k.law == 1.0:
-        q = math.sqrt(p1 / (a_v + a_o))
-    else:
-        q = 2.0 * kv * p1 / (1.0 + math.sqrt(1.0 + 4.0 * (a_v + a_o) * kv * kv * p1))
-    return q, a_o * q * q
-
-
-def _split_slope(p1, area_v, kv, k):
-    """(Q, dQ/dP1) of _split_cd with the constant restrictor C_d (eqs 2.12-2.13; the same Q, term for term)."""
-    a_o = 0.5 * k.rho / (k.cd_o * k.area_o) ** 2
-    if area_v <= 0.0 or p1 <= 0.0:
-        return 0.0, 0.0
-    if k.law == 0.0:  # Q = c s, s = 2 K P1 / (c + r), r = sqrt(c^2 + 4 K^2 P1)
+        return 0.0, 0.0, 0.0
+    if k.law == 0.0:  # Q = c s, s = 2 K P1 / (c + r), r = sqrt(c^2 + 4 K^2 P1), dP_o = s^2
         c = 1.0 / math.sqrt(a_o)
         r = math.sqrt(c * c + 4.0 * kv * kv * p1)
         s = 2.0 * kv * p1 / (c + r)
-        ds = (2.0 * kv - s * 2.0 * kv * kv / r) / (c + r)
-        return c * s, c * ds
+        return c * s, s * s, c * (2.0 * kv - s * 2.0 * kv * kv / r) / (c + r)
     a_v = 0.5 * k.rho / (k.cd_valve * area_v) ** 2
     if k.law == 1.0:  # Q = sqrt(P1 / (a_v + a_o))
         q = math.sqrt(p1 / (a_v + a_o))
-        return q, 0.5 * q / p1
+        return q, a_o * q * q, 0.5 * q / p1
     # Q = 2 K P1 / (1 + r), r = sqrt(1 + 4 (a_v + a_o) K^2 P1)
     r = math.sqrt(1.0 + 4.0 * (a_v + a_o) * kv * kv * p1)
     q = 2.0 * kv * p1 / (1.0 + r)
-    dq = (2.0 * kv - q * 2.0 * (a_v + a_o) * kv * kv / r) / (1.0 + r)
-    return q, dq
+    return q, a_o * q * q, (2.0 * kv - q * 2.0 * (a_v + a_o) * kv * kv / r) / (1.0 + r)
 
 
 def split(p1, h, k):
@@ -242,7 +229,7 @@ def control_flow(qp, h, k):
         do, ddo = _ofca(qe, k)
         p1 = pg + do
         if k.wuest == 0.0:  # the slope in closed form
-            q, dq = _split_slope(p1, area_v, kv, k)
+            q, _, dq = _split_flow(p1, area_v, kv, k.cd_o, k)
         else:  # C_d(Re) iterates inside the split: a difference quotient
             q, _ = _split_window(p1, area_v, kv, k)
             dp1 = 1e-7 * max(p1, 1.0)

@@ -35,8 +35,8 @@ from .designs import RunCase, file_digest
 from .store import StudyLayout
 from .study import Study
 
-__all__ = ["RunTask", "RunOutcome", "StudyOutcome", "BACKENDS", "Prestart", "probably_complete", "execute", "plan", "run_study",
-           "write_study_overview", "RRD_PER_RUN_MAX", "STATUS_INVALID"]
+__all__ = ["RunTask", "RunOutcome", "StudyOutcome", "BACKENDS", "Prestart", "probably_complete", "execute", "plan",
+           "run_study", "write_study_overview", "RRD_PER_RUN_MAX", "STATUS_INVALID"]
 
 STATUS_INVALID = "invalid"
 RRD_PER_RUN_MAX = 50            # studies up to this size get one .rrd per run by default
@@ -316,25 +316,14 @@ def run_study(study: Study, layout: StudyLayout, *, jobs: int | None = None, for
     ``recordings`` False skips every .rrd; ``rrd_per_run`` None follows the study (default: per-run
     recordings when the study has <= RRD_PER_RUN_MAX runs); ``overview`` limits study.rrd;
     ``prestart`` workers started earlier for this study (:class:`Prestart`; the CLI starts them
-    before the study is expanded).  KeyboardInterrupt is absorbed into ``interrupted=True`` after the
-    results folder is made consistent; other errors propagate.
+    before the study is expanded, and closes them whatever happens).  KeyboardInterrupt is
+    absorbed into ``interrupted=True`` after the results folder is made consistent; other errors
+    propagate.
     """
     started_at, t0 = _now(), time.perf_counter()
-    jobs = jobs if jobs is not None else study.jobs
-    try:
-        return _run_study(study, layout, jobs, force, rerun_failed, backend, recordings, rrd_per_run, overview,
-                          progress, argv, prestart, started_at, t0)
-    finally:
-        if prestart is not None:
-            prestart.close()     # after an error too: no warm-up left running
-
-
-def _run_study(study: Study, layout: StudyLayout, jobs: int, force: bool, rerun_failed: bool, backend: str,
-               recordings: bool, rrd_per_run: bool | None, overview: OverviewOptions | None,
-               progress: TextIO | None, argv: list[str] | None, prestart: Prestart | None, started_at: str,
-               t0: float) -> StudyOutcome:
     all_cases = study.run_cases()
     cases = unique_cases(all_cases)
+    jobs = jobs if jobs is not None else study.jobs
     per_run = rrd_per_run if rrd_per_run is not None else study.rrd_per_run
     per_run = recordings and (per_run if per_run is not None else len(cases) <= RRD_PER_RUN_MAX)
     with store.study_lock(layout):

@@ -63,7 +63,7 @@ def test_split_slope_is_the_derivative_of_the_split(reference_pump, law):
     for h in (2e-5, 4e-4, 1.2e-3):
         area, kv = kernels._window(h, k)
         for p1 in (2e4, 3e5, 8e5):
-            q, dq = kernels._split_slope(p1, area, kv, k)
+            q, _, dq = kernels._split_flow(p1, area, kv, k.cd_o, k)
             assert q == kernels._split_window(p1, area, kv, k)[0]          # the same flow, term for term
             step = 1e-4 * p1
             diff = (kernels._split_window(p1 + step, area, kv, k)[0]
