@@ -37,11 +37,6 @@ def nan_metrics() -> dict:
     return out
 
 
-def _first_speed(mask, speed):
-    idx = np.flatnonzero(mask)
-    return float(speed[idx[0]]) if len(idx) else np.nan
-
-
 def _swings(p, threshold):
     """Number of reversals of p that exceed threshold (hysteresis turning-point count).
 
@@ -129,14 +124,14 @@ def _overshoot(step_times, t, p):
 
 def run_metrics(frame: pd.DataFrame, steps: Mapping[str, np.ndarray], *, pressure_base_pa: float, max_displacement_m3: float,
                 speed_ratio: float, step_times_s=(), measured: pd.DataFrame | None = None) -> dict:
-    """KPIs of one run.
+    """KPIs of one run; cracking and onset speed stay NaN (the caller has the solver's stop events).
 
     Parameters
     ----------
     frame : output-grid time series (spec §7 columns)
     steps : the samples of the continuous solution, increasing in time: the solver's steps and the
         dense output inside them (see the module docstring), as arrays time_s, gallery_pressure_pa,
-        ring_position_m, engine_speed_rpm, valve_opening_m, eccentricity_pu, valve_opening_pu; the
+        ring_position_m, eccentricity_pu, valve_opening_pu; the
         output grid is merged in here
     max_displacement_m3 : D(e_max), for the fixed-displacement comparison pump [m3/rev]
     """
@@ -161,8 +156,6 @@ def run_metrics(frame: pd.DataFrame, steps: Mapping[str, np.ndarray], *, pressur
 
     out = nan_metrics()
     out.update(
-        cracking_speed_rpm=_first_speed(np.asarray(steps["valve_opening_m"]) > 0.0, np.asarray(steps["engine_speed_rpm"])),
-        onset_speed_rpm=_first_speed(np.asarray(steps["ring_position_m"]) > 0.0, np.asarray(steps["engine_speed_rpm"])),
         regulated_pressure_pa=float(p_g[regulating].mean()) if regulating.any() else np.nan,
         max_gallery_pressure_pa=float(np.nanmax(p_st)), min_gallery_pressure_pa=float(np.nanmin(p_st)),
         min_eccentricity_pu=float(min(np.min(frame["eccentricity_pu"]), np.min(steps["eccentricity_pu"]))),

@@ -101,8 +101,8 @@ def simulate(pump: Pump, scenario: Scenario, *, solver: str = "reference", optio
         options = SolverOptions(**{**options.__dict__, "wall_time_limit_s": wall_time_limit_s})
     profile = scenario.profile
     traj = SOLVERS[solver](system, profile, scenario.output_rate_hz, options)
-    frame = output_frame(system, traj.time_s, _speed(profile, traj.time_s, traj.grid_operating_point),
-                         traj.states, traj.grid_operating_point)
+    op = traj.grid_operating_point   # the fast solver's, with the speeds; else output_frame computes them
+    frame = output_frame(system, traj.time_s, profile.speed(traj.time_s) if op is None else None, traj.states, op)
     status = STATUS_NAMES[traj.status]
     if not traj.success:
         out = _metrics.nan_metrics()
@@ -121,19 +121,13 @@ def simulate(pump: Pump, scenario: Scenario, *, solver: str = "reference", optio
                             wall_time_s=wall, events=list(traj.events))
 
 
-def _speed(profile, time_s, op):
-    """The engine speed at time_s, unless the operating points carry it already."""
-    return op.engine_speed_rpm if op is not None else profile.speed(time_s)
-
-
 def _samples(system: PumpSystem, traj, profile) -> dict[str, np.ndarray]:
     """The columns of the densely sampled solution that the metrics read (model/metrics.py)."""
     t, y, op = traj.sample_time_s, traj.sample_states, traj.sample_operating_point
     if op is None:
         op = system.operating_point(profile.speed(t), y[:, 0], y[:, 2])
     pump = system.pump
-    return {"time_s": t, "engine_speed_rpm": op.engine_speed_rpm, "gallery_pressure_pa": op.gallery_pressure_pa,
-            "ring_position_m": y[:, 2], "valve_opening_m": op.valve_opening_m,
+    return {"time_s": t, "gallery_pressure_pa": op.gallery_pressure_pa, "ring_position_m": y[:, 2],
             "eccentricity_pu": op.eccentricity_m / pump.geometry.max_eccentricity,
             "valve_opening_pu": op.valve_opening_m / pump.valve.hole_diameter}
 

@@ -141,7 +141,8 @@ def output_frame(system: PumpSystem, time_s, engine_speed_rpm, states,
                  operating_point: OperatingPoint | None = None) -> "pd.DataFrame":
     """The spec §7 time-series columns from states (n x 4) at the given speeds (SI + pu).
 
-    ``operating_point``: the states' operating points if the caller has them already.
+    ``operating_point``: the states' operating points if the caller has them already (they carry
+    the speeds: ``engine_speed_rpm`` may then be None).
     """
     import pandas as pd
 
