@@ -232,11 +232,16 @@ class Spool(_Checked):
 
 @dataclass(frozen=True, kw_only=True)
 class Valve(_Checked):
-    """Round opening hole uncovered by the spool (eqs 2.7-2.10)."""
+    """Round opening hole uncovered by the spool (eqs 2.7-2.10).
+
+    ``flow_law``: ``combined`` (default; laminar eq 2.10 and an orifice loss in series, which
+    keeps the window velocity below the Bernoulli limit), ``poiseuille`` (the thesis' eq 2.10
+    alone, "thesis mode") or ``orifice``; docs/model.md, "Valve window flow law", says why.
+    """
 
     hole_diameter: float = _num(0.0, lo_open=True, unit="m")
     wall_thickness: float = _num(0.0, lo_open=True, unit="m")
-    flow_law: str = "poiseuille"
+    flow_law: str = "combined"
     discharge_coefficient: float = _num(0.0, 1.0, lo_open=True, default=0.611)
 
     def __post_init__(self):
@@ -359,7 +364,7 @@ def _pump_from_dict(data: Mapping[str, Any]) -> Pump:
         raise ParameterError("<top level>", f"expected a mapping of sections, got {type(data).__name__}")
     for key in data:
         if key not in _TOP_LEVEL:
-            raise ParameterError(str(key), "unknown section; allowed: " + ", ".join(_TOP_LEVEL)
+            raise ParameterError(str(key)[:40], "unknown section; allowed: " + ", ".join(_TOP_LEVEL)
                                  + _did_you_mean(str(key), _TOP_LEVEL))
     built = {}
     for name, cls in SECTIONS.items():
@@ -369,7 +374,7 @@ def _pump_from_dict(data: Mapping[str, Any]) -> Pump:
             raise ParameterError(name, "missing section")
         section = data[name]
         if not isinstance(section, Mapping):
-            raise ParameterError(name, f"expected a mapping of keys, got {section!r}")
+            raise ParameterError(name, f"expected a mapping of keys, got {type(section).__name__}")
         allowed = _section_fields(cls)
         for key in section:
             if key not in allowed:
@@ -385,8 +390,73 @@ def _pump_from_dict(data: Mapping[str, Any]) -> Pump:
     return Pump(name=str(data.get("name", "pump")), description=str(data.get("description", "")), **built)
 
 
+MAX_YAML_NODES = 100_000   # nodes of a YAML document once its aliases are expanded
+
+
 class _SafeFloatLoader(yaml.SafeLoader):
-    """SafeLoader that also reads YAML 1.2 floats such as ``1e9`` and ``4.566e8`` as numbers."""
+    """The one YAML loader of every file the project reads (pump, study, calibration, ``--set``).
+
+    A SafeLoader (no object construction) that also
+
+    * reads YAML 1.2 floats such as ``1e9`` and ``4.566e8`` as numbers (YAML 1.1 leaves them strings);
+    * refuses a key given twice in one mapping (PyYAML keeps the last one silently, so a pasted
+      second ``spring_rate:`` line would drop levels), naming the key and both lines;
+    * refuses a document that expands to more than :data:`MAX_YAML_NODES` nodes through its
+      aliases (an "alias bomb": nine nested aliases of ten items each make 10**9 strings once
+      anything walks them) and recursive aliases.
+
+    Chosen over ruamel.yaml: the same checks on the loader everyone already uses, no new
+    dependency and no change of the ``yaml.YAMLError`` callers catch; ruamel.yaml would refuse
+    duplicate keys by itself but, like PyYAML, shares aliased objects, so the expansion bound is
+    needed either way.
+    """
+
+    def compose_document(self):
+        node = super().compose_document()
+        if node is not None:
+            _count_nodes(node, {}, set())
+        return node
+
+    def construct_mapping(self, node, deep=False):
+        if isinstance(node, yaml.MappingNode):
+            seen: dict[Any, int] = {}
+            for key_node, _ in node.value:
+                if key_node.tag == "tag:yaml.org,2002:merge":
+                    continue
+                key = self.construct_object(key_node, deep=True)
+                try:
+                    first = seen.setdefault(key, key_node.start_mark.line + 1)
+                except TypeError:      # an unhashable key: the base class reports it
+                    continue
+                if first != key_node.start_mark.line + 1:
+                    raise yaml.constructor.ConstructorError(
+                        None, None, f"duplicate key {str(key)[:80]!r} at lines {first} and "
+                                    f"{key_node.start_mark.line + 1}; allowed: each key once per mapping", None)
+        return super().construct_mapping(node, deep=deep)
+
+
+def _count_nodes(node: Any, sizes: dict[int, int], open_: set[int]) -> int:
+    """Nodes of ``node`` with every alias expanded (memoised: linear in the distinct nodes)."""
+    key = id(node)
+    if key in sizes:
+        return sizes[key]
+    if key in open_:
+        raise yaml.composer.ComposerError(None, None, "recursive alias; allowed: aliases of finished nodes",
+                                          node.start_mark)
+    open_.add(key)
+    if isinstance(node, yaml.SequenceNode):
+        total = 1 + sum(_count_nodes(child, sizes, open_) for child in node.value)
+    elif isinstance(node, yaml.MappingNode):
+        total = 1 + sum(_count_nodes(k, sizes, open_) + _count_nodes(v, sizes, open_) for k, v in node.value)
+    else:
+        total = 1
+    open_.discard(key)
+    if total > MAX_YAML_NODES:
+        raise yaml.composer.ComposerError(
+            None, None, f"the document expands to more than {MAX_YAML_NODES} nodes through its aliases; "
+                        "allowed: at most that many (write the values out, or fewer aliases)", node.start_mark)
+    sizes[key] = total
+    return total
 
 
 _SafeFloatLoader.add_implicit_resolver(
@@ -405,13 +475,24 @@ def load_yaml(path: str | Path) -> Any:
         return yaml.load(fh, Loader=_SafeFloatLoader)  # noqa: S506 - SafeLoader subclass
 
 
+def yaml_problem(err: yaml.YAMLError) -> str:
+    """What is wrong and where (line, column), without echoing the file's text (a pump given as
+    ``--set pump=/etc/shadow`` must not print its first line)."""
+    mark = getattr(err, "problem_mark", None)
+    problem = getattr(err, "problem", None) or type(err).__name__
+    where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
+    return f"{problem}{where}"
+
+
 def load_pump(path: str | Path) -> Pump:
     """Load and validate a pump parameter file; raises :class:`ParameterError` naming the file."""
     path = Path(path)
     try:
         data = load_yaml(path)
     except yaml.YAMLError as err:
-        raise ParameterError("<yaml>", f"malformed YAML: {err}", str(path)) from None
+        raise ParameterError("<yaml>", f"malformed YAML: {yaml_problem(err)}", str(path)) from None
+    except UnicodeDecodeError:
+        raise ParameterError("<file>", "not a UTF-8 text file; allowed: a YAML pump file", str(path)) from None
     except OSError as err:
         raise ParameterError("<file>", f"cannot read: {err.strerror}", str(path)) from None
     return pump_from_dict(data, source=str(path))

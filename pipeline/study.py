@@ -165,10 +165,8 @@ def _apply_override(data: dict[str, Any], dotted: str, value: Any) -> None:
 
 
 def _yaml_problem(err: yaml.YAMLError) -> str:
-    mark = getattr(err, "problem_mark", None)
-    problem = getattr(err, "problem", None) or str(err).splitlines()[0]
-    where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
-    return f"{problem}{where}"
+    from model.params import yaml_problem   # problem and line, never the file's text
+    return yaml_problem(err)
 
 
 def _resolve(source: Path, relative: str | Path) -> Path:
