@@ -21,7 +21,7 @@ METRIC_NAMES = (
     "cracking_speed_rpm", "onset_speed_rpm", "regulated_pressure_pa", "max_gallery_pressure_pa",
     "min_gallery_pressure_pa", "min_eccentricity_pu", "max_valve_opening_pu", "ripple_pa", "oscillating",
     "overshoot_pa", "cycle_energy_j", "fixed_pump_energy_j", "energy_saved_j", "solver_steps", "solver_nfev",
-    "wall_time_s", "rmse_pa", "max_error_pa",
+    "wall_time_s", "rmse_pa", "max_error_pa", "max_window_bernoulli_ratio",
 )
 
 # a sustained swing of P_g larger than this (per unit of the pressure base) counts as oscillation
@@ -131,8 +131,8 @@ def run_metrics(frame: pd.DataFrame, steps: Mapping[str, np.ndarray], *, pressur
     frame : output-grid time series (spec §7 columns)
     steps : the samples of the continuous solution, increasing in time: the solver's steps and the
         dense output inside them (see the module docstring), as arrays time_s, gallery_pressure_pa,
-        ring_position_m, eccentricity_pu, valve_opening_pu; the
-        output grid is merged in here
+        ring_position_m, eccentricity_pu, valve_opening_pu and optionally
+        valve_window_bernoulli_ratio; the output grid is merged in here
     max_displacement_m3 : D(e_max), for the fixed-displacement comparison pump [m3/rev]
     """
     frame = _columns(frame)
@@ -164,6 +164,11 @@ def run_metrics(frame: pd.DataFrame, steps: Mapping[str, np.ndarray], *, pressur
         overshoot_pa=_overshoot(step_times_s, t_st, p_st),
         cycle_energy_j=energy, fixed_pump_energy_j=fixed_energy, energy_saved_j=fixed_energy - energy,
     )
+    # largest window velocity per Bernoulli limit (> 1: the window law is outside its validity)
+    ratio = frame.get("valve_window_bernoulli_ratio")
+    if ratio is not None:
+        ratios = [ratio, np.asarray(steps.get("valve_window_bernoulli_ratio", ratio))]
+        out["max_window_bernoulli_ratio"] = float(max(np.nanmax(r, initial=0.0) for r in ratios))
     if measured is not None:
         ref = np.interp(measured["time_s"].to_numpy(float), t, p_g, left=np.nan, right=np.nan)
         err = ref - measured["gallery_pressure_pa"].to_numpy(float)

@@ -15,6 +15,7 @@ from .solver import (STATUS_CHATTER, STATUS_FAILED, STATUS_OK, STATUS_TIMEOUT, S
                      integrate)
 from .steady import characteristic
 from .system import OUTPUT_UNITS, PumpSystem, output_frame
+from .valve import window_velocity
 
 __all__ = ["Scenario", "SimulationResult", "simulate", "SOLVERS", "OUTPUT_UNITS", "STATUS_NAMES"]
 
@@ -127,9 +128,11 @@ def _samples(system: PumpSystem, traj, profile) -> dict[str, np.ndarray]:
     if op is None:
         op = system.operating_point(profile.speed(t), y[:, 0], y[:, 2])
     pump = system.pump
+    _, ratio = window_velocity(op.control_flow_m3s, op.valve_opening_m, op.spring_chamber_pressure_pa, pump)
     return {"time_s": t, "gallery_pressure_pa": op.gallery_pressure_pa, "ring_position_m": y[:, 2],
             "eccentricity_pu": op.eccentricity_m / pump.geometry.max_eccentricity,
-            "valve_opening_pu": op.valve_opening_m / pump.valve.hole_diameter}
+            "valve_opening_pu": op.valve_opening_m / pump.valve.hole_diameter,
+            "valve_window_bernoulli_ratio": ratio}
 
 
 def _steady_metrics(frame: pd.DataFrame, system: PumpSystem) -> dict:
@@ -146,6 +149,7 @@ def _steady_metrics(frame: pd.DataFrame, system: PumpSystem) -> dict:
         min_gallery_pressure_pa=float(frame["gallery_pressure_pa"].min()),
         min_eccentricity_pu=float(frame["eccentricity_pu"].min()),
         max_valve_opening_pu=float(frame["valve_opening_pu"].max()),
+        max_window_bernoulli_ratio=float(frame["valve_window_bernoulli_ratio"].max()),
         solver_steps=0, solver_nfev=0,
     )
     return out

@@ -134,12 +134,18 @@ OUTPUT_UNITS = {
     "valve_opening_m": "m", "ring_position_m": "m", "eccentricity_m": "m", "drive_power_w": "W",
     "gallery_pressure_pu": "pu", "outlet_pressure_pu": "pu", "pump_flow_pu": "pu", "engine_flow_pu": "pu",
     "eccentricity_pu": "pu", "valve_opening_pu": "pu",
+    "valve_window_velocity_ms": "m/s", "valve_window_bernoulli_ratio": "1",
 }
 
 
 def output_frame(system: PumpSystem, time_s, engine_speed_rpm, states,
                  operating_point: OperatingPoint | None = None) -> "pd.DataFrame":
     """The spec §7 time-series columns from states (n x 4) at the given speeds (SI + pu).
+
+    Two more columns show where the valve-window law holds: ``valve_window_velocity_ms``, the
+    mean velocity Q_c / A(h) in the uncovered window [m/s], and ``valve_window_bernoulli_ratio``,
+    its ratio to the Bernoulli limit sqrt(2 dP_valve / rho) (> 1 is outside any real flow; see
+    :func:`model.valve.window_velocity`).
 
     ``operating_point``: the states' operating points if the caller has them already (they carry
     the speeds: ``engine_speed_rpm`` may then be None).
@@ -166,6 +172,9 @@ def output_frame(system: PumpSystem, time_s, engine_speed_rpm, states,
         "eccentricity_pu": op.eccentricity_m / pump.geometry.max_eccentricity,
         "valve_opening_pu": op.valve_opening_m / pump.valve.hole_diameter,
     }
+    # the window law's validity: mean velocity Q / A and its ratio to sqrt(2 dP_valve / rho)
+    cols["valve_window_velocity_ms"], cols["valve_window_bernoulli_ratio"] = valve.window_velocity(
+        op.control_flow_m3s, op.valve_opening_m, op.spring_chamber_pressure_pa, pump)
     # one 2-D block: a frame of 20 separate columns costs ~2 ms a run to consolidate
     block = np.empty((len(states), len(cols)), order="F")   # column-major: each column contiguous
     for j, v in enumerate(cols.values()):

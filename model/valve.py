@@ -10,7 +10,7 @@ from .params import Pump
 
 __all__ = ["spool_force", "valve_opening", "segment_area", "segment_chord", "valve_conductance",
            "wuest_discharge_coefficient", "restrictor_discharge_coefficient", "restrictor_flow",
-           "poiseuille_split", "pressure_split", "FLOW_LAWS"]
+           "poiseuille_split", "pressure_split", "window_velocity", "FLOW_LAWS"]
 
 VON_MISES_CD = 0.611  # sharp-edged orifice, Re > ~100 (thesis §2.2, Fig 2.11)
 
@@ -106,6 +106,31 @@ def _split_constant_cd(law: str, p1, opening_m, cd_orifice, pump: Pump):
 
 
 FLOW_LAWS = ("poiseuille", "orifice", "combined")
+
+
+def window_velocity(control_flow_m3s, opening_m, window_dp_pa, pump: Pump):
+    """Mean velocity in the uncovered window and its ratio to the Bernoulli limit.
+
+    v = Q / A(h) [m/s] with A the segment area (eqs 2.7-2.8); the limit is the velocity of an
+    ideal, loss-free jet driven by the window's pressure drop, v_B = sqrt(2 dP_valve / rho)
+    [m/s], with dP_valve = P2 (the window exits to the sump; eqs 2.12-2.13).  No real flow
+    exceeds it, so a ratio v / v_B > 1 marks a window law outside its validity (docs/model.md,
+    "Valve window flow law").  Both are 0 where no flow passes (closed window); NaN inputs stay NaN.
+
+    Returns
+    -------
+    (velocity_ms, ratio)
+    """
+    q = np.asarray(control_flow_m3s, dtype=float)
+    area = segment_area(opening_m, 0.5 * pump.valve.hole_diameter)
+    dp = np.maximum(np.asarray(window_dp_pa, dtype=float), 0.0)
+    v_limit = np.sqrt(2.0 * dp / pump.oil.density_kgm3)
+    flowing = q != 0.0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        v = np.where(flowing, q / np.where(area > 0.0, area, np.nan), 0.0)
+        ratio = np.where(flowing, v / np.where(v_limit > 0.0, v_limit, np.nan), 0.0)
+    nan = np.isnan(q) | np.isnan(np.asarray(opening_m, dtype=float)) | np.isnan(np.asarray(window_dp_pa, dtype=float))
+    return np.where(nan, np.nan, v), np.where(nan, np.nan, ratio)
 
 
 def restrictor_discharge_coefficient(flow_m3s, pump: Pump):

@@ -9,7 +9,7 @@ circuit:
   control_flow_to_engine: true
 spool: {diameter: 0.012, mass: 0.010, spring_rate: 4000.0, precompression: 8.475e-3, overlap: 0.0,
         contact_length: 0.015, clearance: 15.0e-6, damping: 30.0}   # damping null -> eq 2.14
-valve: {hole_diameter: 0.0015, wall_thickness: 0.003, flow_law: poiseuille}
+valve: {hole_diameter: 0.0015, wall_thickness: 0.003, flow_law: combined}   # thesis mode: poiseuille (eq 2.10)
 orifice: {diameter: 0.0012, discharge_coefficient: 0.611}
 ring: {mass: 0.30, pilot_area: 6.0e-4, spring_area: 6.0e-4, spring_rate: 2.0e4, precompression: 2.0e-3,
        contact_area: 4.147e-3, clearance: 30.0e-6, damping: 3700.0}   # null -> contact_area*mu/clearance
