@@ -34,7 +34,7 @@ from model.profiles import ProfileError, profile_from_dict
 from . import designs
 from .designs import Case, DesignError, Factor, RunCase
 
-__all__ = ["StudyError", "Study", "load_study", "check_runs", "parse_overrides", "STUDY_KEYS", "SAFE_NAME"]
+__all__ = ["StudyError", "Study", "load_study", "read_study_yaml", "check_runs", "parse_overrides", "STUDY_KEYS", "SAFE_NAME"]
 
 STUDY_KEYS = ("name", "description", "pump", "scenario", "factors", "design", "seed", "jobs", "solver",
               "solver_options", "timeout_s", "measured", "rrd_per_run")
@@ -183,6 +183,18 @@ def _is_number(value: Any) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
 
 
+def read_study_yaml(source: Path, what: str = "study") -> Any:
+    """The YAML of a study (or calibration) file, loaded safely and strictly; :class:`StudyError` if not."""
+    if not source.is_file():
+        raise StudyError(source, "<file>", f"no such {what} file")
+    try:
+        return load_yaml(source)
+    except yaml.YAMLError as err:
+        raise StudyError(source, "<yaml>", f"malformed YAML: {_yaml_problem(err)}") from None
+    except (OSError, UnicodeDecodeError) as err:
+        raise StudyError(source, "<file>", f"cannot read: {err}") from None
+
+
 def load_study(path: str | Path, overrides: Mapping[str, Any] | None = None, *, expand: bool = True) -> Study:
     """Read and validate a whole study file; raises :class:`StudyError` on the first problem.
 
@@ -190,14 +202,7 @@ def load_study(path: str | Path, overrides: Mapping[str, Any] | None = None, *, 
     imports SciPy's samplers and builds every case); call :func:`check_runs` later.
     """
     source = Path(path)
-    if not source.is_file():
-        raise StudyError(source, "<file>", "no such study file")
-    try:
-        data = load_yaml(source)
-    except yaml.YAMLError as err:
-        raise StudyError(source, "<yaml>", f"malformed YAML: {_yaml_problem(err)}") from None
-    except (OSError, UnicodeDecodeError) as err:
-        raise StudyError(source, "<file>", f"cannot read: {err}") from None
+    data = read_study_yaml(source)
     if not isinstance(data, dict):
         raise StudyError(source, "<top level>", f"expected a mapping of study keys ({', '.join(_REQUIRED)}, ...), "
                                                 f"got {type(data).__name__}")
