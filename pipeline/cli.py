@@ -135,8 +135,15 @@ def _summary(study: Study, layout: store.StudyLayout, outcome) -> None:
         typer.echo(f"  failed: {row.label} [{row.status}] {row.message}")
     if len(outcome.failed) > 10:
         typer.echo(f"  ... {len(outcome.failed) - 10} more in runs.parquet")
-    if outcome.pruned:
-        typer.echo(f"removed the files of {outcome.pruned} run(s) no longer in the study")
+    if outcome.restored:
+        typer.echo(f"{outcome.restored} run(s) of this design taken back from archive/ (not run again)")
+    if outcome.archived:
+        typer.echo(f"{outcome.archived} run(s) no longer in the design moved to archive/ (nothing deleted; "
+                   f"vdop-doe show {layout.root} --all-runs lists them, vdop-doe clean {layout.root} "
+                   "--keep-current removes them)")
+    if outcome.foreign:
+        typer.echo(f"left alone: {outcome.foreign} file(s) in the run folders that vdop-doe did not write "
+                   "(pd.read_parquet of timeseries/ reads any Parquet among them too)")
     for note in outcome.notes:
         typer.echo(note)
     typer.echo(f"results: {layout.root}")
@@ -153,17 +160,43 @@ def _layout(folder: Path) -> store.StudyLayout:
 def show(
     folder: StudyFolder,
     all_columns: Annotated[bool, typer.Option("--all", help="Every column, in SI units.")] = False,
+    all_runs: Annotated[bool, typer.Option("--all-runs", help="Also the runs no longer in the design "
+                                                             "(kept in archive/), with a column in_design.")] = False,
 ) -> None:
     """Print the metrics table of a study (pressures in bar unless --all)."""
-    table = pd.read_parquet(_layout(folder).runs_parquet)
+    layout = _layout(folder)
+    table = store.all_runs(layout) if all_runs else pd.read_parquet(layout.runs_parquet)
     if not all_columns:
-        table = table[[c for c in SHOW_COLUMNS if c in table.columns]].copy()
+        first = ("run_id", "in_design") if all_runs else ()
+        table = table[[c for c in first + SHOW_COLUMNS if c in table.columns]].copy()
         pressures = [c for c in table.columns if c.endswith("_pa")]
         table[pressures] = table[pressures] * 1e-5
         table = table.rename(columns={c: c.removesuffix("_pa") + "_bar" for c in pressures})
     with pd.option_context("display.max_rows", None, "display.max_columns", None, "display.width", 250,
                            "display.float_format", "{:.6g}".format):
         typer.echo(table.to_string(index=False))
+
+
+@app.command()
+def clean(
+    folder: StudyFolder,
+    keep_current: Annotated[bool, typer.Option("--keep-current", help="Remove only the archived runs "
+                                                                     "(no longer in the design).")] = False,
+) -> None:
+    """Delete what vdop-doe wrote in a study folder (or only its archive); says what and how much."""
+    layout = _layout(folder)
+    try:
+        with store.study_lock(layout):
+            done = store.clean(layout, keep_current=keep_current)
+    except LockError as err:
+        raise _fail(str(err)) from None
+    what = "archived run(s)" if keep_current else "run(s), the tables, manifest and recordings"
+    typer.echo(f"{layout.root}: removed {done.runs} {what}: {done.files} file(s), {_size(done.bytes)} freed"
+               + (f"; left alone {done.kept_foreign} file(s) vdop-doe did not write" if done.kept_foreign else ""))
+
+
+def _size(n: int) -> str:
+    return f"{n / 1e6:.1f} MB" if n >= 1e5 else f"{n / 1e3:.1f} kB"
 
 
 @app.command()

@@ -75,7 +75,9 @@ class StudyOutcome:
     table: pd.DataFrame
     wall_s: float
     interrupted: bool = False
-    pruned: int = 0
+    archived: int = 0           # runs no longer in the design whose files moved to archive/ now
+    restored: int = 0           # runs of the design moved back from archive/
+    foreign: int = 0            # files in the run folders that vdop-doe did not write (left alone)
     duplicates: int = 0
     notes: list[str] = field(default_factory=list)
 
@@ -327,8 +329,13 @@ def run_study(study: Study, layout: StudyLayout, *, jobs: int | None = None, for
     per_run = rrd_per_run if rrd_per_run is not None else study.rrd_per_run
     per_run = recordings and (per_run if per_run is not None else len(cases) <= RRD_PER_RUN_MAX)
     with store.study_lock(layout):
+        previous = store.read_manifest(layout)
+        _check_same_study(study, layout, previous, force)
         layout.make_dirs()
         store.clean_temporaries(layout)
+        current = {rc.run_id for rc in cases}
+        restored = store.restore_runs(layout, current)      # an earlier variant recurs: nothing to redo
+        archived = store.archive_runs(layout, current)      # never deleted, only moved beside
         store.write_table(layout.design_parquet, _design_table(all_cases))
         records = store.trusted_records(layout, [rc.run_id for rc in cases])
         todo = plan(cases, records, force=force, rerun_failed=rerun_failed, timeout_s=study.timeout_s)
@@ -336,9 +343,12 @@ def run_study(study: Study, layout: StudyLayout, *, jobs: int | None = None, for
         tasks = [RunTask(rc, scenario, study.solver, study.solver_options, study.timeout_s, study.measured,
                          layout, per_run) for rc in todo]
         outcome = StudyOutcome(len(cases), 0, len(cases) - len(todo), pd.DataFrame(), 0.0,
-                               duplicates=len(all_cases) - len(cases))
+                               duplicates=len(all_cases) - len(cases), archived=archived, restored=restored)
         meter = Progress(study.name, len(cases), outcome.skipped, progress) if progress else None
         manifest = _manifest(study, layout, started_at, argv, backend, jobs)
+        if previous and previous.get("study") != store._jsonable(manifest["study"]):
+            store.archive_manifest(layout, previous)        # another variant's manifest is kept too
+        outcome.foreign = len(store.foreign_files(layout))
         store.write_manifest(layout, {**manifest, "complete": False})
         complete = False
         try:
@@ -358,6 +368,16 @@ def run_study(study: Study, layout: StudyLayout, *, jobs: int | None = None, for
     return outcome
 
 
+def _check_same_study(study: Study, layout: StudyLayout, previous: dict[str, Any] | None, force: bool) -> None:
+    """A results folder belongs to one study file: another file of the same ``name`` is refused
+    unless ``force`` (editing the file, or ``--set``, is the same study: its old runs are archived)."""
+    source = ((previous or {}).get("study") or {}).get("source")
+    if source and source != str(study.source) and not force:
+        raise store.OtherStudyError(
+            f"{layout.root} holds the runs of another study file, {source}; allowed: --force to write "
+            f"{study.source} into it (its runs are kept in archive/), or another name or --out")
+
+
 def _finish(study: Study, layout: StudyLayout, cases: list[RunCase], outcome: StudyOutcome, complete: bool,
             manifest: dict[str, Any], t0: float) -> None:
     """Rebuild runs.parquet from the records (whatever happened) and close the manifest."""
@@ -368,8 +388,6 @@ def _finish(study: Study, layout: StudyLayout, cases: list[RunCase], outcome: St
             base.setdefault(key, get_value(study.pump, key))
     outcome.table = store.runs_table(cases, records, base)
     store.write_table(layout.runs_parquet, outcome.table)
-    if complete:
-        outcome.pruned = store.prune(layout, {rc.run_id for rc in cases})
     outcome.wall_s = time.perf_counter() - t0
     counts = outcome.table["status"].value_counts().to_dict() if len(outcome.table) else {}
     store.write_manifest(layout, {

@@ -8,6 +8,11 @@
     records/<run_id>.json per-run status, message, metrics: the source of truth for resume
     timeseries/<run_id>.parquet   long time series, ``run_id`` column, units in field metadata
     recordings/<run_id>.rrd       optional per-run Rerun recordings; study.rrd the overview
+    archive/{records,timeseries,recordings}/   runs no longer in the design (moved, never deleted;
+                          moved back when they recur); archive/manifests/ earlier variants' manifests
+
+Only files named ``<run_id>.<suffix>`` in the run folders are the tool's; it never touches others.
+Removing runs is explicit: :func:`clean` (``vdop-doe clean``).
 
 Every file is written to a dot-prefixed temporary name in its folder and moved into place with
 ``os.replace``, so a process killed at any moment leaves either the old file, the new file, or a
@@ -19,6 +24,7 @@ from __future__ import annotations
 
 import contextlib
 import fcntl
+import hashlib
 import json
 import math
 import os
@@ -34,9 +40,10 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-__all__ = ["PathError", "LockError", "StudyLayout", "results_root", "study_layout", "atomic_write",
+__all__ = ["PathError", "LockError", "OtherStudyError", "StudyLayout", "results_root", "study_layout", "atomic_write",
            "write_timeseries", "write_record", "read_record", "trusted_records", "runs_table",
-           "write_table", "write_manifest", "read_manifest", "clean_temporaries", "prune", "study_lock",
+           "write_table", "write_manifest", "read_manifest", "clean_temporaries", "archive_runs", "restore_runs",
+           "archive_manifest", "foreign_files", "all_runs", "clean", "Cleaned", "study_lock",
            "read_runs", "METRIC_COLUMNS", "RESULTS_DIR"]
 
 RESULTS_DIR = "results"
@@ -61,6 +68,10 @@ class PathError(ValueError):
 
 class LockError(RuntimeError):
     """Another invocation is writing the same study folder."""
+
+
+class OtherStudyError(LockError):
+    """The study folder holds the results of another study file (same ``name``)."""
 
 
 # ------------------------------------------------------------------------------- layout
@@ -104,6 +115,8 @@ class StudyLayout:
     recordings_dir = property(lambda self: self.root / "recordings")
     study_rrd = property(lambda self: self.root / "study.rrd")
     lock_file = property(lambda self: self.root / ".lock")
+    # runs no longer in the design: the same sub-folders under archive/ (see archive_runs)
+    archive = property(lambda self: StudyLayout(self.root / "archive"))
 
     def record_path(self, run_id: str) -> Path:
         return self.records_dir / f"{run_id}.json"
@@ -327,19 +340,135 @@ def clean_temporaries(layout: StudyLayout) -> int:
     return n
 
 
-def prune(layout: StudyLayout, keep: set[str]) -> int:
-    """Delete per-run files whose run id is not in ``keep`` (runs no longer in the design)."""
-    removed = set()
-    for folder, suffix in ((layout.records_dir, ".json"), (layout.timeseries_dir, ".parquet"),
-                           (layout.recordings_dir, ".rrd")):
-        if not folder.is_dir():
-            continue
-        for path in folder.glob(f"*{suffix}"):
-            if path.name.startswith(".") or path.stem in keep:
+_RUN_ID = re.compile(r"^[0-9a-f]{16}$")
+
+
+def _run_files(layout: StudyLayout) -> Iterator[tuple[str, Path]]:
+    """(sub-folder name, path) of every per-run file this tool writes: ``<16 hex digits>.<suffix>``
+    in records/, timeseries/ and recordings/.  Anything else there is not ours and never touched."""
+    for sub, suffix in _RUN_SUBFOLDERS:
+        folder = layout.root / sub
+        if folder.is_dir():
+            for path in folder.iterdir():
+                if path.suffix == suffix and _RUN_ID.match(path.stem) and path.is_file():
+                    yield sub, path
+
+
+_RUN_SUBFOLDERS = (("records", ".json"), ("timeseries", ".parquet"), ("recordings", ".rrd"))
+
+
+def foreign_files(layout: StudyLayout) -> list[Path]:
+    """Files in records/, timeseries/, recordings/ and archive/ that this tool did not write
+    (temporaries excluded); left alone, but ``pd.read_parquet(timeseries/)`` reads them too."""
+    ours = {p for _, p in _run_files(layout)} | {p for _, p in _run_files(layout.archive)}
+    out = []
+    for base in (layout, layout.archive):
+        for sub, _ in _RUN_SUBFOLDERS:
+            folder = base.root / sub
+            if folder.is_dir():
+                out += [p for p in sorted(folder.iterdir())
+                        if p not in ours and not (p.name.startswith(".") and _TMP_MARK in p.name)]
+    return out
+
+
+def archive_runs(layout: StudyLayout, current: set[str]) -> int:
+    """Move the files of runs not in ``current`` to ``archive/`` (same sub-folders); nothing is
+    deleted, so going back to an earlier variant of the study costs nothing.  Returns the runs moved."""
+    moved = set()
+    for sub, path in list(_run_files(layout)):
+        if path.stem not in current:
+            target = layout.archive.root / sub / path.name
+            target.parent.mkdir(parents=True, exist_ok=True)
+            os.replace(path, target)
+            moved.add(path.stem)
+    return len(moved)
+
+
+def restore_runs(layout: StudyLayout, current: set[str]) -> int:
+    """Move archived files of runs in ``current`` back (a variant that recurs).  Returns the runs."""
+    restored = set()
+    for sub, path in list(_run_files(layout.archive)):
+        if path.stem in current:
+            target = layout.root / sub / path.name
+            target.parent.mkdir(parents=True, exist_ok=True)
+            if target.exists():          # a newer copy in the study already: keep that one
                 continue
-            path.unlink(missing_ok=True)
-            removed.add(path.stem)
-    return len(removed)
+            os.replace(path, target)
+            restored.add(path.stem)
+    return len(restored)
+
+
+def archive_manifest(layout: StudyLayout, manifest: Mapping[str, Any]) -> Path:
+    """Keep an earlier invocation's manifest (another variant of the study) under archive/manifests/."""
+    text = json.dumps(_jsonable(manifest), indent=2, allow_nan=False) + "\n"
+    stamp = re.sub(r"[^0-9A-Za-z]", "", str(manifest.get("finished_at") or manifest.get("started_at") or "unknown"))
+    digest = hashlib.sha256(text.encode()).hexdigest()[:8]
+    return _write_text(layout.archive.root / "manifests" / f"manifest-{stamp}-{digest}.json", text)
+
+
+def all_runs(layout: StudyLayout, current: Iterable[str] | None = None) -> pd.DataFrame:
+    """Every stored run, in the design and archived: one row per record (``vdop-doe show --all-runs``).
+
+    Columns: run_id, in_design, label, status, message, the factor values each record holds,
+    then its metrics.  ``current`` defaults to the run ids of runs.parquet.
+    """
+    if current is None:
+        current = set(pd.read_parquet(layout.runs_parquet, columns=["run_id"])["run_id"]) \
+            if layout.runs_parquet.is_file() else set()
+    current = set(current)
+    rows = []
+    for base in (layout, layout.archive):
+        for sub, path in _run_files(base):
+            if sub != "records":
+                continue
+            record = read_record(path)
+            if record is None or record.get("run_id") != path.stem:
+                continue
+            rows.append({"run_id": path.stem, "in_design": path.stem in current and base is layout,
+                         "label": record.get("label"), "status": record.get("status"),
+                         "message": record.get("message", ""), **(record.get("values") or {}),
+                         **{m: v for m, v in (record.get("metrics") or {}).items()}})
+    table = pd.DataFrame(rows, columns=["run_id", "in_design", "label", "status", "message"]
+                         + list(dict.fromkeys(k for r in rows for k in r if k not in
+                                              ("run_id", "in_design", "label", "status", "message"))))
+    return table.sort_values(["in_design", "run_id"], ascending=[False, True], kind="stable").reset_index(drop=True)
+
+
+@dataclass
+class Cleaned:
+    """What :func:`clean` removed."""
+
+    runs: int = 0
+    files: int = 0
+    bytes: int = 0
+    kept_foreign: int = 0
+
+
+def clean(layout: StudyLayout, keep_current: bool = False) -> Cleaned:
+    """Delete what this tool wrote in a study folder: the archived runs, and unless
+    ``keep_current`` the current runs and the study's tables, manifest and recordings too.
+    Files it did not write are left alone (counted in ``kept_foreign``).  Call under the lock."""
+    out = Cleaned(kept_foreign=len(foreign_files(layout)))
+    bases = (layout.archive,) if keep_current else (layout.archive, layout)
+    runs = set()
+    doomed = [p for base in bases for _, p in _run_files(base)]
+    runs |= {p.stem for p in doomed if p.parent.name == "records"}
+    manifests = layout.archive.root / "manifests"
+    if manifests.is_dir():
+        doomed += [p for p in manifests.iterdir() if re.match(r"^manifest-[0-9A-Za-z]+-[0-9a-f]{8}\.json$", p.name)]
+    if not keep_current:
+        doomed += [p for p in (layout.runs_parquet, layout.design_parquet, layout.manifest, layout.study_rrd)
+                   if p.is_file()]
+    for path in doomed:
+        out.bytes += path.stat().st_size
+        path.unlink()
+        out.files += 1
+    out.runs = len(runs)
+    for folder in [layout.archive.root / sub for sub, _ in _RUN_SUBFOLDERS] + [manifests, layout.archive.root] + \
+            ([] if keep_current else [layout.root / sub for sub, _ in _RUN_SUBFOLDERS]):
+        with contextlib.suppress(OSError):
+            folder.rmdir()           # only when empty: a folder with foreign files stays
+    return out
 
 
 @contextlib.contextmanager

@@ -120,15 +120,29 @@ def test_a_programming_error_stops_the_study(doe, small, monkeypatch):
     assert list(table["status"]) == ["ok"] and not store.read_manifest(layout)["complete"]
 
 
-def test_changing_the_study_prunes_runs_no_longer_in_it(doe, small):
+def test_changing_the_study_archives_runs_no_longer_in_it_and_going_back_costs_nothing(doe, small):
     layout = StudyLayout(doe.tmp_path / "results" / "small")
-    run_study(small, layout, recordings=False, progress=None)
+    first = run_study(small, layout, recordings=False, progress=None)
     fewer = load_study(doe.write_study(factors={"spool.spring_rate": {"scale": [1, 1.25]}}))
     out = run_study(fewer, layout, recordings=False, progress=None)
-    assert out.pruned == 1 and out.executed == 0 and len(out.table) == 2
+    assert out.archived == 1 and out.executed == 0 and len(out.table) == 2
     assert len(list(layout.timeseries_dir.glob("*.parquet"))) == 2
     assert np.array_equal(np.sort(pd.read_parquet(layout.timeseries_dir)["run_id"].unique()),
                           np.sort(out.table["run_id"].to_numpy()))
+    assert len(list(layout.archive.timeseries_dir.glob("*.parquet"))) == 1
+    back = run_study(load_study(doe.write_study()), layout, recordings=False, progress=None)
+    assert back.executed == 0 and back.restored == 1
+    assert not list(layout.archive.timeseries_dir.glob("*.parquet"))
+    pd.testing.assert_frame_equal(back.table, first.table)
+
+
+def test_another_study_file_of_the_same_name_is_refused_unless_forced(doe, small):
+    layout = StudyLayout(doe.tmp_path / "results" / "small")
+    run_study(small, layout, recordings=False, progress=None)
+    other = load_study(doe.write_study("other.yaml"))
+    with pytest.raises(store.OtherStudyError, match="another study file"):
+        run_study(other, layout, recordings=False, progress=None)
+    assert run_study(other, layout, force=True, recordings=False, progress=None).executed == 3
 
 
 def test_measured_trace_gives_error_metrics(doe, small):

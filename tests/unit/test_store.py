@@ -150,17 +150,36 @@ def test_runs_table_types_and_failed_rows(tmp_path):
 # -------------------------------------------------------------------------- housekeeping
 
 
-def test_clean_and_prune(tmp_path):
+def test_archive_restore_and_clean_touch_only_the_tools_files(tmp_path):
     layout = StudyLayout(tmp_path / "s")
     layout.make_dirs()
-    for run_id in ("keep", "stale"):
+    keep, stale = "0123456789abcdef", "fedcba9876543210"            # run ids: 16 hex digits
+    for run_id in (keep, stale):
         store.write_timeseries(layout.timeseries_path(run_id), run_id, frame(), UNITS)
         store.write_record(layout.record_path(run_id), {"run_id": run_id, "status": "ok", "timeseries_rows": 5})
-    (layout.records_dir / ".keep.json.tmp-9-abcdef12").write_text("{")
+    (layout.records_dir / f".{keep}.json.tmp-9-abcdef12").write_text("{")
+    (layout.timeseries_dir / "mine.parquet").write_bytes(b"user data")           # not the tool's
+    (layout.records_dir / "notes.txt").write_text("user notes")
     assert store.clean_temporaries(layout) == 1
-    assert store.prune(layout, {"keep"}) == 1
-    assert sorted(p.name for p in layout.records_dir.iterdir()) == ["keep.json"]
-    assert sorted(p.name for p in layout.timeseries_dir.iterdir()) == ["keep.parquet"]
+    assert store.archive_runs(layout, {keep}) == 1
+    assert sorted(p.name for p in layout.records_dir.iterdir()) == [f"{keep}.json", "notes.txt"]
+    assert sorted(p.name for p in layout.timeseries_dir.iterdir()) == [f"{keep}.parquet", "mine.parquet"]
+    assert sorted(p.name for p in layout.archive.timeseries_dir.iterdir()) == [f"{stale}.parquet"]
+    assert [p.name for p in store.foreign_files(layout)] == ["notes.txt", "mine.parquet"]
+    store.write_table(layout.runs_parquet, pd.DataFrame({"run_id": [keep]}))
+    listed = store.all_runs(layout)
+    assert list(zip(listed["run_id"], listed["in_design"])) == [(keep, True), (stale, False)]
+    # the stale run recurs: moved back, nothing lost
+    assert store.restore_runs(layout, {keep, stale}) == 1
+    assert store.archive_runs(layout, {keep}) == 1
+    size = sum(p.stat().st_size for p in layout.archive.root.rglob("*") if p.is_file())
+    done = store.clean(layout, keep_current=True)
+    assert (done.runs, done.files, done.bytes, done.kept_foreign) == (1, 2, size, 2)
+    assert not layout.archive.root.exists() and layout.timeseries_path(keep).is_file()
+    done = store.clean(layout)
+    assert done.runs == 1 and done.files == 3      # record, series, runs.parquet
+    assert (layout.timeseries_dir / "mine.parquet").read_bytes() == b"user data"
+    assert (layout.records_dir / "notes.txt").read_text() == "user notes"
 
 
 def test_lock_refuses_a_second_writer(tmp_path):
