@@ -235,5 +235,48 @@ def _run_recording(layout: store.StudyLayout, run_id: str, recording) -> Path:
     return path
 
 
+@app.command()
+def calibrate(
+    calibration_file: Annotated[Path, typer.Argument(help="Calibration file (YAML), e.g. configs/calibration/thesis.yaml.")],
+    jobs: Annotated[Optional[int], typer.Option("--jobs", "-j", help="Parallel workers (default: the file's jobs).")] = None,
+    out: Annotated[Optional[Path], typer.Option("--out", help="Results root instead of ./results.")] = None,
+    write_pump: Annotated[Optional[Path], typer.Option("--write-pump", help="Also write the fitted pump file here.")] = None,
+) -> None:
+    """Fit pump parameters to targets (bounded least squares, several starts); writes the fitted
+    pump file and a fit report under results/<name>/."""
+    from . import calibrate as cal_mod   # scipy.optimize and the fit code load only for this command
+
+    try:
+        cal = cal_mod.load_calibration(calibration_file)
+    except StudyError as err:
+        raise _fail(str(err)) from None
+    if jobs is not None and not (jobs >= 1 or jobs == -1):
+        raise _fail(f"--jobs: got {jobs}; allowed: an integer >= 1, or -1 for all cores")
+    try:
+        root = store.study_layout(store.results_root(out), cal.name).root
+    except PathError as err:
+        raise _fail(f"{calibration_file}: {err}") from None
+    try:
+        result = cal_mod.calibrate(cal, root, jobs=jobs)
+    except LockError as err:
+        raise _fail(str(err)) from None
+    except KeyboardInterrupt:
+        typer.echo("interrupted: finished runs are saved; run the same command again to resume", err=True)
+        raise typer.Exit(EXIT_INTERRUPTED) from None
+    paths = cal_mod.write_outputs(result, root, write_pump)
+    typer.echo(f"{cal.name}: {len(result.starts)} start(s), {result.evaluations} point(s), "
+               f"{result.runs_executed} run(s) executed now; cost {result.cost:.4g}; Jacobian rank "
+               f"{result.rank}/{len(cal.parameters)}; {result.wall_s:.1f} s")
+    for row in result.parameters.itertuples(index=False):
+        typer.echo(f"  {row.parameter} = {row.value:.6g}" + (f"  (at its {row.bound_hit} bound)" if row.bound_hit else ""))
+    for row in result.targets.itertuples(index=False):
+        typer.echo(f"  {row.target}: {row.model:.5g} {row.unit} (target {row.value:.5g}), residual {row.residual:+.3g}")
+    for note in result.notes:
+        typer.echo(f"note: {note}")
+    typer.echo(f"fitted pump: {paths['pump']}" + (f" and {paths['pump_copy']}" if "pump_copy" in paths else ""))
+    typer.echo(f"report: {paths['report']}")
+    raise typer.Exit(EXIT_OK)
+
+
 if __name__ == "__main__":
     app()
