@@ -1,0 +1,467 @@
+"""Sensitivity analysis of a finished study: the method follows the design.
+
+Reads only what the study stored (``manifest.json``, ``design.parquet`` in design order,
+``runs.parquet``, ``timeseries/``) and writes, next to them:
+
+* ``sensitivity.parquet``: tidy, one row per (metric, factor[, factor_2][, level], index);
+* ``convergence.parquet``: the indices on growing prefixes of the design (sampled designs);
+* ``sensitivity_timeseries.parquet`` and ``sensitivity.rrd``: indices of the gallery pressure,
+  eccentricity and valve opening at every output time (Saltelli and Morris designs).
+
+Nothing undefined is fed to an estimator: a study with failed or unfinished runs is refused, a
+metric undefined in some runs is reported as not analysable (or, for given samples with
+``drop_undefined``, analysed on the runs where it is defined), and ``oscillating`` is analysed as
+a 0/1 outcome, i.e. as the probability of oscillation.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+import pandas as pd
+
+from .. import store
+from . import estimators as est
+
+__all__ = ["AnalysisError", "AnalysisOptions", "Analysis", "analyze_study", "METHODS", "SIGNALS",
+           "INDEX_COLUMNS", "default_metrics"]
+
+SIGNALS = ("gallery_pressure_pa", "eccentricity_pu", "valve_opening_pu")
+INDEX_COLUMNS = ["metric", "factor", "factor_2", "method", "index", "level", "scale", "value",
+                 "conf_low", "conf_high", "n_runs"]
+TIME_COLUMNS = ["time_s", "signal", "factor", "index", "value", "conf_low", "conf_high"]
+# run-table columns that describe the run, not the pump
+BOOKKEEPING = ("solver_steps", "solver_nfev", "wall_time_s")
+PREFIX_FRACTIONS = (1 / 8, 1 / 4, 1 / 2, 1)
+
+
+class AnalysisError(ValueError):
+    """The study cannot be analysed as asked (one line, naming the folder and what to do)."""
+
+
+@dataclass(frozen=True)
+class AnalysisOptions:
+    metrics: tuple[str, ...] | None = None   # None: every metric of the run table
+    resamples: int = 100
+    conf_level: float = 0.95
+    seed: int | None = None                  # None: the study's seed
+    width: float = 0.1                       # CI width the convergence verdict asks for
+    drop_undefined: bool = False
+    time_resolved: bool = True
+
+
+@dataclass
+class Analysis:
+    """What :func:`analyze_study` computed and wrote."""
+
+    folder: Path
+    design: str
+    method: str
+    n_runs: int
+    indices: pd.DataFrame
+    convergence: pd.DataFrame | None = None
+    timeseries: pd.DataFrame | None = None
+    not_analysable: dict[str, str] = field(default_factory=dict)
+    notes: list[str] = field(default_factory=list)
+    verdict: str | None = None
+    files: list[Path] = field(default_factory=list)
+
+
+@dataclass
+class _Inputs:
+    """The study as the estimators see it: design rows, outputs per row, factors."""
+
+    layout: store.StudyLayout
+    manifest: dict[str, Any]
+    design: str
+    options: dict[str, Any]
+    factors: list[str]
+    x: np.ndarray                 # (n_rows, k) factor values in design order
+    run_ids: np.ndarray           # (n_rows,) run id of each design row
+    runs: pd.DataFrame            # runs.parquet indexed by run_id
+    base: dict[str, float]        # base values of the factors
+
+
+# ------------------------------------------------------------------------------ reading
+
+
+def _read(folder: Path) -> _Inputs:
+    try:
+        layout = store.layout_of(folder)
+    except store.PathError as err:
+        raise AnalysisError(str(err)) from None
+    manifest = store.read_manifest(layout)
+    for path in (layout.runs_parquet, layout.design_parquet):
+        if manifest is None or not path.is_file():
+            raise AnalysisError(f"{folder}: not a finished study folder (no manifest.json, runs.parquet or "
+                                "design.parquet); run the study first: vdop-doe run STUDY.yaml")
+    study = manifest["study"]
+    design = study["design"]["name"]
+    options = {k: v for k, v in study["design"].items() if k != "name"}
+    design_table = pd.read_parquet(layout.design_parquet)
+    runs = pd.read_parquet(layout.runs_parquet).set_index("run_id", drop=False)
+    factors = list(study.get("factors") or {})
+    if not factors:   # list / csv designs: the factors are the columns the cases set
+        factors = [c for c in design_table.columns if c not in ("case_index", "run_id", "label")]
+    x = design_table[factors].to_numpy(dtype=np.float64) if factors else np.empty((len(design_table), 0))
+    base = {k: float(v["base"]) for k, v in (study.get("factors") or {}).items()}
+    inputs = _Inputs(layout, manifest, design, options, factors, x,
+                     design_table["run_id"].to_numpy(dtype=object), runs, base)
+    _check_complete(inputs, folder)
+    return inputs
+
+
+def _check_complete(inputs: _Inputs, folder: Path) -> None:
+    """Refuse unfinished and failed runs: an estimator never sees a hole in its design."""
+    source = inputs.manifest["study"].get("source", "STUDY.yaml")
+    wanted = pd.unique(inputs.run_ids)
+    missing = [r for r in wanted if r not in inputs.runs.index]
+    if missing:
+        raise AnalysisError(f"{folder}: {len(missing)} of {len(wanted)} runs are not finished "
+                            f"(e.g. {', '.join(missing[:3])}); finish the study first: vdop-doe run {source}")
+    status = inputs.runs.loc[wanted, "status"].astype(str)
+    failed = status[status != "ok"]
+    if len(failed):
+        shown = ", ".join(f"{rid} [{st}]" for rid, st in list(failed.items())[:5])
+        more = f" and {len(failed) - 5} more" if len(failed) > 5 else ""
+        raise AnalysisError(f"{folder}: {len(failed)} of {len(wanted)} runs failed ({shown}{more}); "
+                            f"sensitivity needs every run of the design: vdop-doe run {source} --rerun-failed")
+
+
+def default_metrics(runs: pd.DataFrame) -> list[str]:
+    """Metric columns of a run table: those after ``message``, less solver bookkeeping."""
+    cols = list(runs.columns)
+    after = cols[cols.index("message") + 1:] if "message" in cols else []
+    return [c for c in after if c not in BOOKKEEPING]
+
+
+def _outputs(inputs: _Inputs, metric: str) -> np.ndarray:
+    """The metric per design row, as float (booleans as 0/1, missing as NaN)."""
+    values = inputs.runs[metric]
+    if values.dtype == "boolean" or values.dtype == bool:
+        values = values.astype("Float64")
+    column = pd.to_numeric(values, errors="coerce").astype("float64")
+    return column.reindex(inputs.run_ids).to_numpy(dtype=np.float64)
+
+
+# ------------------------------------------------------------------------------ methods
+
+
+def _rows(metric: str, method: str, factors: list[str], indices: dict[str, est.Indices], n_runs: int,
+          col: int = 0) -> list[dict[str, Any]]:
+    rows = []
+    for name, ind in indices.items():
+        if ind.value.ndim == 3:   # pairs (S2): upper triangle
+            for j in range(len(factors)):
+                for m in range(j + 1, len(factors)):
+                    rows.append(_row(metric, factors[j], method, name, ind.value[j, m, col], ind.conf[j, m, col],
+                                     n_runs, factor_2=factors[m]))
+        else:
+            for j, f in enumerate(factors):
+                rows.append(_row(metric, f, method, name, ind.value[j, col], ind.conf[j, col], n_runs))
+    return rows
+
+
+def _row(metric, factor, method, index, value, conf, n_runs, *, factor_2=None, level=math.nan, scale=math.nan):
+    value, conf = float(value), float(conf)
+    return {"metric": metric, "factor": factor, "factor_2": factor_2, "method": method, "index": index,
+            "level": float(level), "scale": float(scale), "value": value,
+            "conf_low": value - conf if math.isfinite(conf) else math.nan,
+            "conf_high": value + conf if math.isfinite(conf) else math.nan, "n_runs": int(n_runs)}
+
+
+@dataclass(frozen=True)
+class Method:
+    """How a design is analysed: the estimator on outputs ``y`` (rows, columns) of ``n`` design rows,
+    and how to cut a prefix of the design (None: no convergence study)."""
+
+    name: str
+    indices: Callable[[_Inputs, np.ndarray, "AnalysisOptions", int], dict[str, est.Indices]] | None
+    size_name: str = "runs"
+    sizes: Callable[[_Inputs], tuple[int, int]] | None = None  # (size, rows per size unit)
+    min_size: int = 0
+    reported: tuple[str, ...] = ()
+    nested: bool = True
+    time_resolved: bool = False
+
+
+def _sobol(inputs, y, opts, seed):
+    return est.sobol(y, len(inputs.factors), second_order=inputs.options.get("second_order", True),
+                     resamples=opts.resamples, conf_level=opts.conf_level, seed=seed)
+
+
+def _morris(inputs, y, opts, seed):
+    return est.morris(inputs.x[: len(y)], y, num_levels=int(inputs.options.get("num_levels", 4)),
+                      resamples=opts.resamples, conf_level=opts.conf_level, seed=seed)
+
+
+def _prcc(inputs, y, opts, seed, x=None):
+    return est.prcc(inputs.x[: len(y)] if x is None else x, y, resamples=opts.resamples,
+                    conf_level=opts.conf_level, seed=seed)
+
+
+def _saltelli_sizes(inputs):
+    k = len(inputs.factors)
+    step = 2 * k + 2 if inputs.options.get("second_order", True) else k + 2
+    return len(inputs.run_ids) // step, step
+
+
+METHODS: dict[str, Method] = {
+    "saltelli": Method("sobol", _sobol, "samples", _saltelli_sizes, 4, ("S1", "ST"), True, True),
+    "morris": Method("morris", _morris, "trajectories",
+                     lambda i: (len(i.run_ids) // (len(i.factors) + 1), len(i.factors) + 1), 3, ("mu_star",),
+                     True, True),
+    "latin_hypercube": Method("prcc", _prcc, "samples", lambda i: (len(i.run_ids), 1), 0, ("prcc",), False),
+    "sobol": Method("prcc", _prcc, "samples", lambda i: (len(i.run_ids), 1), 0, ("prcc",)),
+    "halton": Method("prcc", _prcc, "samples", lambda i: (len(i.run_ids), 1), 0, ("prcc",)),
+    "list": Method("prcc", _prcc, "cases", lambda i: (len(i.run_ids), 1), 0, ("prcc",), False),
+    "csv": Method("prcc", _prcc, "cases", lambda i: (len(i.run_ids), 1), 0, ("prcc",), False),
+    "one_at_a_time": Method("one_at_a_time", None),
+    "full_factorial": Method("anova", None),
+}
+
+
+def analyze_study(folder: str | Path, options: AnalysisOptions | None = None) -> Analysis:
+    """Analyse the finished study in ``folder`` and write its sensitivity files (see module doc)."""
+    folder = Path(folder)
+    opts = options or AnalysisOptions()
+    if opts.resamples < 2:
+        raise AnalysisError(f"--resamples: got {opts.resamples}; allowed: an integer >= 2")
+    if not 0.0 < opts.conf_level < 1.0:
+        raise AnalysisError(f"--conf: got {opts.conf_level}; allowed: a number in (0, 1), e.g. 0.95")
+    if not opts.width > 0.0:
+        raise AnalysisError(f"--width: got {opts.width}; allowed: a number > 0")
+    inputs = _read(folder)
+    if inputs.design not in METHODS:
+        raise AnalysisError(f"{folder}: design {inputs.design!r} has no sensitivity method; "
+                            f"allowed: {', '.join(METHODS)}")
+    method = METHODS[inputs.design]
+    seed = int(inputs.manifest.get("seed", 0) if opts.seed is None else opts.seed)
+    metrics = _select_metrics(inputs, opts, folder)
+    result = Analysis(folder, inputs.design, method.name, len(pd.unique(inputs.run_ids)), pd.DataFrame())
+    if method.indices is None:
+        rows = (_oat if inputs.design == "one_at_a_time" else _anova)(inputs, metrics, result)
+    else:
+        rows = _sampled(inputs, method, metrics, opts, seed, result)
+    result.indices = pd.DataFrame(rows, columns=INDEX_COLUMNS)
+    if "oscillating" in metrics and "oscillating" not in result.not_analysable:
+        share = float(np.nanmean(_outputs(inputs, "oscillating")))
+        result.notes.append(f"oscillating is analysed as a probability: {share:.1%} of the design's runs oscillate")
+    _write_table(inputs.layout.root / "sensitivity.parquet", result.indices, result)
+    if method.sizes is not None and method.indices is not None:
+        result.convergence, result.verdict = _convergence(inputs, method, metrics, opts, seed, result)
+        _write_table(inputs.layout.root / "convergence.parquet", result.convergence, result)
+    if method.time_resolved and opts.time_resolved:
+        from . import timeresolved
+
+        timeresolved.analyze(inputs, method, opts, seed, result)
+    return result
+
+
+def _write_table(path: Path, frame: pd.DataFrame, result: Analysis) -> None:
+    store.write_table(path, frame)
+    result.files.append(path)
+
+
+def _select_metrics(inputs: _Inputs, opts: AnalysisOptions, folder: Path) -> list[str]:
+    available = default_metrics(inputs.runs)
+    if opts.metrics:
+        unknown = [m for m in opts.metrics if m not in available]
+        if unknown:
+            from difflib import get_close_matches
+
+            close = get_close_matches(unknown[0], available, n=1)
+            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            raise AnalysisError(f"--metric {unknown[0]!r}: not a metric of {folder}; allowed: "
+                                + ", ".join(available) + hint)
+        return list(dict.fromkeys(opts.metrics))
+    # by default, leave out metrics that no run defines (rmse_pa without a measured trace, ...)
+    return [m for m in available if np.isfinite(_outputs(inputs, m)).any()]
+
+
+def _usable(inputs: _Inputs, metric: str, y: np.ndarray, result: Analysis, *, may_drop: bool,
+            drop: bool) -> np.ndarray | None:
+    """Rows of the design where ``metric`` is defined, or None (and a reason) if it is not analysable."""
+    defined = np.isfinite(y)
+    if not defined.any():
+        result.not_analysable[metric] = "undefined in every run"
+        return None
+    if not defined.all():
+        n_bad = len(pd.unique(inputs.run_ids[~defined]))
+        n_all = len(pd.unique(inputs.run_ids))
+        if not (may_drop and drop):
+            hint = "; --drop-undefined analyses the other runs" if may_drop else \
+                " (this design needs every run)"
+            result.not_analysable[metric] = f"undefined in {n_bad} of {n_all} runs{hint}"
+            return None
+        result.notes.append(f"{metric}: {n_bad} of {n_all} runs where it is undefined were dropped (--drop-undefined)")
+    if np.nanstd(y[defined]) == 0.0:
+        result.not_analysable[metric] = f"the same value in every run ({y[defined][0]:g})"
+        return None
+    return defined
+
+
+def _sampled(inputs: _Inputs, method: Method, metrics: list[str], opts: AnalysisOptions, seed: int,
+             result: Analysis) -> list[dict[str, Any]]:
+    rows: list[dict[str, Any]] = []
+    given = method.name == "prcc"
+    for metric in metrics:
+        y = _outputs(inputs, metric)
+        keep = _usable(inputs, metric, y, result, may_drop=given, drop=opts.drop_undefined)
+        if keep is None:
+            continue
+        n_runs = len(pd.unique(inputs.run_ids[keep]))
+        if given:
+            if keep.sum() < len(inputs.factors) + 3:
+                result.not_analysable[metric] = f"defined in only {int(keep.sum())} runs"
+                continue
+            indices = _prcc(inputs, y[keep][:, None], opts, seed, x=inputs.x[keep])
+        else:
+            indices = method.indices(inputs, y[:, None], opts, seed)
+        rows += _rows(metric, method.name, inputs.factors, indices, n_runs)
+    return rows
+
+
+# ----------------------------------------------------------------------- level designs
+
+
+def _oat(inputs: _Inputs, metrics: list[str], result: Analysis) -> list[dict[str, Any]]:
+    runs = inputs.runs
+    labels = runs["label"].astype(str)
+    base_ids = runs.index[(labels == "base").to_numpy()]
+    if len(base_ids) != 1:
+        raise AnalysisError(f"{inputs.layout.root}: a one-at-a-time study needs exactly one base run")
+    base = runs.loc[base_ids[0]]
+    rows: list[dict[str, Any]] = []
+    for metric in metrics:
+        y0 = _outputs(inputs, metric)[inputs.run_ids == base_ids[0]][0]
+        if not math.isfinite(y0):
+            result.not_analysable[metric] = "undefined in the base run"
+            continue
+        undefined = 0
+        for f in inputs.factors:
+            x0 = inputs.base.get(f, float(base[f]))
+            level_rows = [i for i, rid in enumerate(inputs.run_ids) if rid != base_ids[0]
+                          and _varied(runs.loc[rid], f, inputs.factors, inputs.base)]
+            if not level_rows:
+                continue
+            xs = inputs.x[level_rows, inputs.factors.index(f)]
+            ys = _outputs(inputs, metric)[level_rows]
+            undefined += int((~np.isfinite(ys)).sum())
+            eff = est.one_at_a_time(x0, [y0], xs, ys[:, None])
+            for i, (xv, yv) in enumerate(zip(xs, ys)):
+                for name in ("delta", "relative", "elasticity"):
+                    rows.append(_row(metric, f, "one_at_a_time", name, eff[name][i, 0], math.nan, 2,
+                                     level=xv, scale=xv / x0 if x0 else math.nan))
+            usable = int(np.isfinite(eff["elasticity"][:, 0]).sum())
+            rows.append(_row(metric, f, "one_at_a_time", "elasticity_fit", eff["slope"][0], math.nan, usable + 1))
+        if undefined:
+            result.notes.append(f"{metric}: undefined at {undefined} level(s); their effects are NaN")
+    return rows
+
+
+def _varied(run: pd.Series, factor: str, factors: list[str], base: dict[str, float]) -> bool:
+    """Whether this run of a one-at-a-time study is a level of ``factor`` (the others at base)."""
+    if "varied" in run.index and isinstance(run["varied"], str):
+        return run["varied"] == factor
+    return all(run[g] == base[g] for g in factors if g != factor) and run[factor] != base[factor]
+
+
+def _anova(inputs: _Inputs, metrics: list[str], result: Analysis) -> list[dict[str, Any]]:
+    levels = np.column_stack([np.unique(inputs.x[:, j], return_inverse=True)[1]
+                              for j in range(len(inputs.factors))])
+    values = [np.unique(inputs.x[:, j]) for j in range(len(inputs.factors))]
+    rows: list[dict[str, Any]] = []
+    n = len(pd.unique(inputs.run_ids))
+    for metric in metrics:
+        y = _outputs(inputs, metric)
+        if _usable(inputs, metric, y, result, may_drop=False, drop=False) is None:
+            continue
+        out = est.factorial_anova(levels, y)
+        for j, f in enumerate(inputs.factors):
+            rows.append(_row(metric, f, "anova", "main_share", out["main"][j, 0], math.nan, n))
+            for lv, xv in enumerate(values[j]):
+                base = inputs.base.get(f, math.nan)
+                rows.append(_row(metric, f, "anova", "main_effect", out["effect"][j][lv, 0], math.nan,
+                                 int((levels[:, j] == lv).sum()), level=xv,
+                                 scale=xv / base if base else math.nan))
+            for m in range(j + 1, len(inputs.factors)):
+                rows.append(_row(metric, f, "anova", "interaction_share", out["interaction"][j, m, 0], math.nan, n,
+                                 factor_2=inputs.factors[m]))
+        rows.append(_row(metric, "(higher order)", "anova", "residual_share", out["higher"][0], math.nan, n))
+    return rows
+
+
+# -------------------------------------------------------------------------- convergence
+
+
+def prefix_sizes(size: int, min_size: int) -> list[int]:
+    """Design sizes of the convergence study: 1/8, 1/4, 1/2 and all of ``size`` (>= min_size)."""
+    out = sorted({max(1, int(size * f)) for f in PREFIX_FRACTIONS})
+    return [s for s in out if s >= min_size or s == size]
+
+
+def _convergence(inputs: _Inputs, method: Method, metrics: list[str], opts: AnalysisOptions, seed: int,
+                 result: Analysis) -> tuple[pd.DataFrame, str]:
+    size, per = method.sizes(inputs)
+    k = len(inputs.factors)
+    min_size = max(method.min_size, k + 3 if method.name == "prcc" else 0)
+    rows: list[dict[str, Any]] = []
+    for metric in metrics:
+        if metric in result.not_analysable:
+            continue
+        y_all = _outputs(inputs, metric)
+        for s in prefix_sizes(size, min_size):
+            y = y_all[: s * per]
+            keep = np.isfinite(y)
+            if method.name == "prcc":
+                if keep.sum() < k + 3 or np.std(y[keep]) == 0.0:
+                    continue
+                indices = _prcc(inputs, y[keep][:, None], opts, seed, x=inputs.x[: s * per][keep])
+            else:
+                if np.std(y) == 0.0:
+                    continue
+                indices = method.indices(inputs, y[:, None], opts, seed)
+            for row in _rows(metric, method.name, inputs.factors, indices, len(pd.unique(inputs.run_ids[: s * per]))):
+                row["size"] = s
+                rows.append(row)
+    frame = pd.DataFrame(rows, columns=INDEX_COLUMNS + ["size"])
+    return frame, _verdict(inputs, method, frame, size, per, opts, result)
+
+
+def _widths(method: Method, frame: pd.DataFrame) -> pd.DataFrame:
+    """CI widths of the reported indices; Morris mu* relative to the metric's largest mu*."""
+    rep = frame[frame["index"].isin(method.reported) & frame["factor_2"].isna()].copy()
+    rep["width"] = rep["conf_high"] - rep["conf_low"]
+    if method.name == "morris":
+        scale = rep.groupby("metric")["value"].transform(lambda v: np.abs(v).max())
+        rep["width"] = rep["width"] / scale.where(scale > 0)
+    return rep
+
+
+def _verdict(inputs: _Inputs, method: Method, frame: pd.DataFrame, size: int, per: int,
+             opts: AnalysisOptions, result: Analysis) -> str:
+    full = frame[frame["size"] == size] if len(frame) else frame
+    rep = _widths(method, full)
+    what = "mu* (relative to the largest mu* of its metric)" if method.name == "morris" else \
+        "/".join(method.reported)
+    if rep.empty:
+        return "convergence: nothing to judge (no analysable metric)"
+    worst = rep.loc[rep["width"].idxmax()]
+    if worst["width"] < opts.width:
+        return (f"converged: every {opts.conf_level:.0%} CI of {what} is narrower than {opts.width:g} "
+                f"(widest {worst['width']:.3f}: {worst['metric']}, {worst['factor']}, {worst['index']})")
+    factor = (worst["width"] / opts.width) ** 2      # CI width ~ 1 / sqrt(size)
+    need = math.ceil(size * factor)
+    if inputs.design in ("saltelli", "sobol"):
+        need = 1 << math.ceil(math.log2(need))
+    key = {"samples": "design.samples", "trajectories": "design.trajectories", "cases": "more cases"}[method.size_name]
+    reuse = (f"; the {result.n_runs} finished runs are reused (same seed)" if method.nested else
+             f"; {inputs.design} designs are not nested, so a larger one reruns every run "
+             "(sobol or halton designs are)")
+    return (f"not converged: the widest CI of {what} is {worst['width']:.3f} > {opts.width:g} "
+            f"({worst['metric']}, {worst['factor']}, {worst['index']}); next: {key}: {need} "
+            f"({need * per} runs){reuse}")

@@ -1,0 +1,59 @@
+"""The readable table ``vdop-doe analyze`` prints: display units at this edge only."""
+from __future__ import annotations
+
+import math
+
+from ..recording import display_unit
+
+__all__ = ["summary_text"]
+
+# indices that carry the metric's unit (converted for display); the others are dimensionless
+_IN_METRIC_UNITS = {"mu", "mu_star", "sigma", "delta", "main_effect"}
+
+
+def _unit(metric: str) -> tuple[str, float]:
+    _, unit, scale = display_unit(metric)
+    if metric == "oscillating":
+        return "probability", 1.0
+    return unit, scale
+
+
+def _cell(value: float, low: float, high: float, scale: float) -> str:
+    if not math.isfinite(value):
+        return "n/a"
+    text = f"{value * scale:.3g}"
+    if math.isfinite(low) and math.isfinite(high):
+        text += f" ±{(high - low) / 2 * abs(scale):.2g}"
+    return text
+
+
+def summary_text(analysis) -> str:
+    """One block per metric: factors as rows, indices as columns, ``value ±half-width``."""
+    frame = analysis.indices
+    lines = [f"{analysis.folder}: {analysis.design} design, {analysis.n_runs} runs, method {analysis.method}"]
+    for metric, block in frame.groupby("metric", sort=False):
+        unit, scale = _unit(metric)
+        lines.append("")
+        with_unit = unit and block["index"].isin(_IN_METRIC_UNITS).any()
+        lines.append(f"{metric}" + (f" [{unit}]" if with_unit else ""))
+        table = block.copy()
+        table["cell"] = [
+            _cell(v, lo, hi, scale if idx in _IN_METRIC_UNITS else (100.0 if idx == "relative" else 1.0))
+            + ("%" if idx == "relative" and math.isfinite(v) else "")
+            for v, lo, hi, idx in zip(table["value"], table["conf_low"], table["conf_high"], table["index"])]
+        table["row"] = [f if not isinstance(f2, str) else f"{f} x {f2}"
+                        for f, f2 in zip(table["factor"], table["factor_2"])]
+        if table["scale"].notna().any():
+            table["row"] = [r if not math.isfinite(s) else f"{r} x{s:.3g}" for r, s in zip(table["row"], table["scale"])]
+        pivot = table.pivot_table(index="row", columns="index", values="cell", aggfunc="first", sort=False)
+        pivot = pivot.fillna("")
+        pivot.index.name = None
+        pivot.columns.name = None
+        lines += ["  " + line for line in pivot.to_string().splitlines()]
+    for metric, why in analysis.not_analysable.items():
+        lines.append(f"not analysable: {metric}: {why}")
+    lines += analysis.notes
+    if analysis.verdict:
+        lines.append(analysis.verdict)
+    lines.append("wrote: " + ", ".join(p.name for p in analysis.files))
+    return "\n".join(lines)
