@@ -1,27 +1,76 @@
 """``vdop-doe``: validate, expand, run, show and view design-of-experiments studies.
 
 Thin commands over :mod:`pipeline.study`, :mod:`pipeline.runner` and :mod:`pipeline.store`.
-Exit codes: 0 all runs ok, 1 some runs failed, 2 bad input (nothing written), 130 interrupted.
+Exit codes: 0 all runs ok, 1 some runs failed, 2 bad input (nothing written), 3 environment
+(read-only or full disk, unwritable --out, corrupt stored file), 130 interrupted (Ctrl-C),
+143 terminated (SIGTERM), 70 a bug in vdop-doe (the only case with a traceback).
 """
 from __future__ import annotations
 
+import errno
+import signal
 import sys
+import traceback
 from enum import Enum
 from pathlib import Path
 from typing import Annotated, Optional
 
+import click
 import pandas as pd
 import typer
+from typer.core import TyperGroup
 
 from . import store
 from .runner import OverviewOptions, Prestart, probably_complete, run_study, unique_cases
-from .store import LockError, PathError
+from .store import CorruptFileError, LockError, PathError
 from .study import Study, StudyError, check_runs, load_study, parse_overrides
 
-app = typer.Typer(no_args_is_help=True, add_completion=False, pretty_exceptions_enable=False,
+EXIT_OK, EXIT_FAILED_RUNS, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
+EXIT_ENVIRONMENT, EXIT_TERMINATED, EXIT_BUG = 3, 143, 70
+_TERMINATED = []      # set by the SIGTERM handler: the interruption was a SIGTERM (exit 143)
+_DISK_HINTS = {errno.ENOSPC: "the disk is full; free space and run the same command again (finished runs are kept)",
+               errno.EDQUOT: "the disk quota is exceeded; free space and run the same command again",
+               errno.EROFS: "the file system is read-only; allowed: a writable folder (--out)",
+               errno.EACCES: "permission denied; allowed: a folder you may write (--out)",
+               errno.EPERM: "operation not permitted; allowed: a folder you may write (--out)",
+               errno.ENOTDIR: "a path component is a file, not a folder; allowed: a folder path (--out)"}
+
+
+class _Commands(TyperGroup):
+    """Every command's errors become exit codes a script can trust: an environment problem
+    (OSError, a corrupt stored file) is one line and exit 3, an interruption 130 (Ctrl-C) or
+    143 (SIGTERM); anything else is a bug: its traceback, a hint to report it, exit 70."""
+
+    def invoke(self, ctx):
+        try:
+            return super().invoke(ctx)
+        except (typer.Exit, typer.Abort, click.exceptions.Exit, click.ClickException, click.exceptions.Abort):
+            raise
+        except KeyboardInterrupt:
+            typer.echo("interrupted", err=True)
+            raise typer.Exit(EXIT_TERMINATED if _TERMINATED else EXIT_INTERRUPTED) from None
+        except CorruptFileError as err:
+            typer.echo(f"error: {err}", err=True)
+            raise typer.Exit(EXIT_ENVIRONMENT) from None
+        except OSError as err:
+            typer.echo(f"error: {_os_error(err)}", err=True)
+            raise typer.Exit(EXIT_ENVIRONMENT) from None
+        except Exception:  # noqa: BLE001 - a bug: shown in full
+            traceback.print_exc()
+            typer.echo("this is a bug in vdop-doe: please report it with the command line and the traceback "
+                       "above (finished runs are kept)", err=True)
+            raise typer.Exit(EXIT_BUG) from None
+
+
+def _os_error(err: OSError) -> str:
+    where = f"{err.filename}: " if err.filename else ""
+    hint = _DISK_HINTS.get(err.errno)
+    return f"{where}{err.strerror or err}" + (f" ({hint})" if hint else "")
+
+
+app = typer.Typer(cls=_Commands, no_args_is_help=True, add_completion=False, pretty_exceptions_enable=False,
                   help="Batch design-of-experiments runs of the VDOP model (Celebi 2013).")
 
-EXIT_OK, EXIT_FAILED_RUNS, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
 SHOW_COLUMNS = ("label", "status", "cracking_speed_rpm", "onset_speed_rpm", "regulated_pressure_pa",
                 "max_gallery_pressure_pa", "min_eccentricity_pu", "max_valve_opening_pu", "oscillating",
                 "energy_saved_j", "wall_time_s")
@@ -94,6 +143,7 @@ def run(
     set_: SetOption = None,
 ) -> None:
     """Run a study; finished runs are skipped, so an interrupted study resumes."""
+    signal.signal(signal.SIGTERM, _on_sigterm)     # SIGTERM is Ctrl-C: summary, runs.parquet, exit 143
     study = _load(study_file, set_, expand=False)
     if jobs is not None and not (jobs >= 1 or jobs == -1):
         raise _fail(f"--jobs: got {jobs}; allowed: an integer >= 1, or -1 for all cores")
@@ -120,9 +170,18 @@ def run(
             prestart.close()
     _summary(study, layout, outcome)
     if outcome.interrupted:
-        typer.echo("interrupted: finished runs are saved; run the same command again to resume", err=True)
-        raise typer.Exit(EXIT_INTERRUPTED)
+        typer.echo(("terminated" if _TERMINATED else "interrupted")
+                   + ": finished runs are saved; run the same command again to resume", err=True)
+        raise typer.Exit(EXIT_TERMINATED if _TERMINATED else EXIT_INTERRUPTED)
     raise typer.Exit(EXIT_FAILED_RUNS if len(outcome.failed) else EXIT_OK)
+
+
+def _on_sigterm(signum, frame) -> None:
+    """SIGTERM handled like Ctrl-C (the study loop absorbs the KeyboardInterrupt), remembered for
+    the exit code; a second one while the results are written is ignored."""
+    if not _TERMINATED:
+        _TERMINATED.append(signum)
+        raise KeyboardInterrupt
 
 
 def _summary(study: Study, layout: store.StudyLayout, outcome) -> None:
@@ -165,7 +224,7 @@ def show(
 ) -> None:
     """Print the metrics table of a study (pressures in bar unless --all)."""
     layout = _layout(folder)
-    table = store.all_runs(layout) if all_runs else pd.read_parquet(layout.runs_parquet)
+    table = store.all_runs(layout) if all_runs else store.read_table(layout.runs_parquet)
     if not all_columns:
         first = ("run_id", "in_design") if all_runs else ()
         table = table[[c for c in first + SHOW_COLUMNS if c in table.columns]].copy()
@@ -218,7 +277,7 @@ def view(
 
 def _run_recording(layout: store.StudyLayout, run_id: str, recording) -> Path:
     """The run's .rrd, written now from its stored time series when it is missing."""
-    table = pd.read_parquet(layout.runs_parquet)
+    table = store.read_table(layout.runs_parquet)
     matches = table[table["run_id"].str.startswith(run_id)]
     if len(matches) != 1:
         found = "no run" if matches.empty else f"{len(matches)} runs"
@@ -231,7 +290,7 @@ def _run_recording(layout: store.StudyLayout, run_id: str, recording) -> Path:
         if not series.is_file():
             raise _fail(f"run {row['run_id']} has no time series (status {row['status']}: {row['message']})")
         recording.write_run_recording(path, run_id=row["run_id"], label=row["label"],
-                                      timeseries=pd.read_parquet(series))
+                                      timeseries=store.read_table(series))
     return path
 
 
@@ -276,6 +335,32 @@ def calibrate(
     typer.echo(f"fitted pump: {paths['pump']}" + (f" and {paths['pump_copy']}" if "pump_copy" in paths else ""))
     typer.echo(f"report: {paths['report']}")
     raise typer.Exit(EXIT_OK)
+
+
+@app.command()
+def analyze(
+    folder: StudyFolder,
+    metric: Annotated[Optional[list[str]], typer.Option("--metric", "-m", help="A metric of runs.parquet (repeatable; default: every metric some run defines).")] = None,
+    resamples: Annotated[int, typer.Option("--resamples", help="Bootstrap resamples of the confidence intervals.")] = 100,
+    conf: Annotated[float, typer.Option("--conf", help="Confidence level of the intervals.")] = 0.95,
+    seed: Annotated[Optional[int], typer.Option("--seed", help="Bootstrap seed (default: the study's seed).")] = None,
+    width: Annotated[float, typer.Option("--width", help="CI width the convergence verdict asks for.")] = 0.1,
+    drop_undefined: Annotated[bool, typer.Option("--drop-undefined", help="Given-sample designs: analyse a metric on the runs where it is defined.")] = False,
+    no_timeseries: Annotated[bool, typer.Option("--no-timeseries", help="Skip the time-resolved indices (saltelli, morris).")] = False,
+) -> None:
+    """Sensitivity indices of a finished study, the method chosen by its design; writes
+    sensitivity.parquet (+ convergence.parquet, sensitivity_timeseries.parquet, sensitivity.rrd)."""
+    from .analysis import AnalysisError, AnalysisOptions, analyze_study
+    from .analysis.summary import summary_text
+
+    options = AnalysisOptions(metrics=tuple(metric) if metric else None, resamples=resamples, conf_level=conf,
+                              seed=seed, width=width, drop_undefined=drop_undefined,
+                              time_resolved=not no_timeseries)
+    try:
+        result = analyze_study(folder, options)
+    except AnalysisError as err:
+        raise _fail(str(err)) from None
+    typer.echo(summary_text(result))
 
 
 if __name__ == "__main__":

@@ -40,7 +40,7 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-__all__ = ["PathError", "LockError", "OtherStudyError", "StudyLayout", "results_root", "study_layout", "atomic_write",
+__all__ = ["PathError", "LockError", "OtherStudyError", "CorruptFileError", "read_table", "StudyLayout", "results_root", "study_layout", "atomic_write",
            "write_timeseries", "write_record", "read_record", "trusted_records", "runs_table",
            "write_table", "write_manifest", "read_manifest", "clean_temporaries", "archive_runs", "restore_runs",
            "archive_manifest", "foreign_files", "all_runs", "clean", "Cleaned", "study_lock",
@@ -68,6 +68,15 @@ class PathError(ValueError):
 
 class LockError(RuntimeError):
     """Another invocation is writing the same study folder."""
+
+
+class CorruptFileError(RuntimeError):
+    """A stored file cannot be read back (truncated, overwritten): an environment problem."""
+
+    def __init__(self, path: Path, detail: str):
+        self.path = path
+        super().__init__(f"{path}: corrupt or unreadable ({detail.splitlines()[0][:200] if detail else 'no detail'}); "
+                         "vdop-doe verify <study folder> checks every file, and the next run redoes broken runs")
 
 
 class OtherStudyError(LockError):
@@ -310,8 +319,19 @@ def write_table(path: Path, table: pd.DataFrame) -> Path:
     return atomic_write(path, lambda tmp: table.to_parquet(tmp, index=False), fsync=True)
 
 
+def read_table(path: Path, columns: list[str] | None = None) -> pd.DataFrame:
+    """A stored Parquet file (runs.parquet, design.parquet, a time series); a file that exists but
+    cannot be decoded raises :class:`CorruptFileError`, a missing one FileNotFoundError."""
+    try:
+        return pd.read_parquet(path, columns=columns)
+    except (pa.ArrowException, ValueError, OSError) as err:
+        if isinstance(err, OSError) and (err.errno is not None or not Path(path).exists()):
+            raise                         # a real OS error (missing, permission): not the file's fault
+        raise CorruptFileError(Path(path), str(err)) from None    # pyarrow's decoding errors carry no errno
+
+
 def read_runs(folder: str | Path) -> pd.DataFrame:
-    return pd.read_parquet(layout_of(folder).runs_parquet)
+    return read_table(layout_of(folder).runs_parquet)
 
 
 # -------------------------------------------------------------------------------- manifest
@@ -413,7 +433,7 @@ def all_runs(layout: StudyLayout, current: Iterable[str] | None = None) -> pd.Da
     then its metrics.  ``current`` defaults to the run ids of runs.parquet.
     """
     if current is None:
-        current = set(pd.read_parquet(layout.runs_parquet, columns=["run_id"])["run_id"]) \
+        current = set(read_table(layout.runs_parquet, columns=["run_id"])["run_id"]) \
             if layout.runs_parquet.is_file() else set()
     current = set(current)
     rows = []
