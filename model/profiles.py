@@ -6,6 +6,7 @@ kinks and jumps never sit inside an integration step.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Mapping
@@ -143,8 +144,9 @@ def load_table(path: str | Path) -> SpeedProfile:
 
 def steady(speeds_rpm) -> SteadySpeeds:
     speeds = tuple(float(s) for s in speeds_rpm)
-    if not speeds or any(s < 0 for s in speeds):
-        raise ProfileError("steady.speeds_rpm: a non-empty list of speeds >= 0 rpm")
+    if not speeds or any(not math.isfinite(s) or s < 0 for s in speeds):   # NaN and inf pass a bare s < 0
+        raise ProfileError(f"steady.speeds_rpm: got {list(speeds_rpm)!r:.80}; allowed: a non-empty list of "
+                           "finite speeds >= 0 rpm")
     return SteadySpeeds(speeds, description=f"{len(speeds)} steady speeds")
 
 

@@ -23,7 +23,7 @@ from typer.core import TyperGroup
 from . import store
 from .runner import OverviewOptions, Prestart, probably_complete, run_study, unique_cases
 from .store import CorruptFileError, LockError, PathError
-from .study import Study, StudyError, check_runs, load_study, parse_overrides
+from .study import MAX_RUNS, MAX_SAMPLES, Study, StudyError, check_runs, load_study, parse_overrides
 
 EXIT_OK, EXIT_FAILED_RUNS, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
 EXIT_ENVIRONMENT, EXIT_TERMINATED, EXIT_BUG = 3, 143, 70
@@ -82,6 +82,10 @@ class Backend(str, Enum):
 
 
 StudyFile = Annotated[Path, typer.Argument(help="Study file (YAML), e.g. configs/springs.yaml.")]
+MaxRuns = Annotated[int, typer.Option("--max-runs", min=1, help="Largest design accepted, in runs "
+                                                             "(refused before any case is built).")]
+MaxSamples = Annotated[int, typer.Option("--max-samples", min=2, help="Most output samples per run "
+                                                                     "(duration_s x output_rate_hz).")]
 StudyFolder = Annotated[Path, typer.Argument(help="Study results folder, e.g. results/springs.")]
 SetOption = Annotated[Optional[list[str]], typer.Option(
     "--set", help="Override a study key, KEY=VALUE (VALUE read as YAML), e.g. "
@@ -93,26 +97,29 @@ def _fail(message: str) -> typer.Exit:
     return typer.Exit(EXIT_BAD_INPUT)
 
 
-def _load(path: Path, sets: list[str] | None, expand: bool = True) -> Study:
+def _load(path: Path, sets: list[str] | None, expand: bool = True, max_runs: int = MAX_RUNS,
+          max_samples: int = MAX_SAMPLES) -> Study:
     try:
-        return load_study(path, parse_overrides(sets or []), expand=expand)
+        return load_study(path, parse_overrides(sets or []), expand=expand, max_runs=max_runs, max_samples=max_samples)
     except StudyError as err:
         raise _fail(str(err)) from None
 
 
 @app.command()
-def validate(study_file: StudyFile, set_: SetOption = None) -> None:
+def validate(study_file: StudyFile, set_: SetOption = None, max_runs: MaxRuns = MAX_RUNS,
+             max_samples: MaxSamples = MAX_SAMPLES) -> None:
     """Check a study file as a whole; runs nothing."""
-    study = _load(study_file, set_)
+    study = _load(study_file, set_, max_runs=max_runs, max_samples=max_samples)
     n = len(unique_cases(study.run_cases()))
     typer.echo(f"{study_file}: ok: study {study.name!r}, design {study.design}, "
                f"{len(study.factors)} factor(s), {n} run(s), solver {study.solver}")
 
 
 @app.command()
-def expand(study_file: StudyFile, set_: SetOption = None) -> None:
+def expand(study_file: StudyFile, set_: SetOption = None, max_runs: MaxRuns = MAX_RUNS,
+           max_samples: MaxSamples = MAX_SAMPLES) -> None:
     """Print the run matrix and its size; runs nothing."""
-    study = _load(study_file, set_)
+    study = _load(study_file, set_, max_runs=max_runs, max_samples=max_samples)
     all_cases = study.run_cases()
     cases = unique_cases(all_cases)
     keys = list(dict.fromkeys(k for rc in cases for k in rc.case.values))
@@ -141,10 +148,12 @@ def run(
                                                         help="Overlay every run, each cut to N samples.")] = None,
     backend: Annotated[Backend, typer.Option("--backend", help="Parallel backend.")] = Backend.loky,
     set_: SetOption = None,
+    max_runs: MaxRuns = MAX_RUNS,
+    max_samples: MaxSamples = MAX_SAMPLES,
 ) -> None:
     """Run a study; finished runs are skipped, so an interrupted study resumes."""
     signal.signal(signal.SIGTERM, _on_sigterm)     # SIGTERM is Ctrl-C: summary, runs.parquet, exit 143
-    study = _load(study_file, set_, expand=False)
+    study = _load(study_file, set_, expand=False, max_runs=max_runs, max_samples=max_samples)
     if jobs is not None and not (jobs >= 1 or jobs == -1):
         raise _fail(f"--jobs: got {jobs}; allowed: an integer >= 1, or -1 for all cores")
     try:

@@ -24,7 +24,7 @@ from model import MODEL_VERSION
 from model.params import ParameterError, Pump, to_dict, with_overrides
 
 __all__ = ["DesignError", "Factor", "Case", "RunCase", "Design", "DESIGNS", "check_design",
-           "expand", "resolve_cases", "run_id_for", "salib_problem"]
+           "design_size", "expand", "resolve_cases", "run_id_for", "salib_problem"]
 
 
 class DesignError(ValueError):
@@ -282,6 +282,23 @@ def _check_factor_fit(name: str, design: Design, factors: list[Factor]) -> None:
                                                   f"got '{f.kind}'")
     if len(factors) < design.min_factors:
         raise DesignError("factors", f"design {name!r} needs at least {design.min_factors} factor(s)")
+
+
+def design_size(name: str, options: Mapping[str, Any], factors: list[Factor]) -> int:
+    """Rows of a (checked) design, computed without building any case (so that a design too
+    large for memory is refused up front).  Exact: the same counts the builders produce."""
+    k = len(factors)
+    if name == "one_at_a_time":
+        return 1 + sum(1 for f in factors for v in f.levels if v != f.base)
+    if name == "full_factorial":
+        return math.prod(len(f.levels) for f in factors)
+    if name in ("latin_hypercube", "sobol", "halton"):
+        return int(options["samples"])
+    if name == "morris":
+        return (k + 1) * int(options["trajectories"])
+    if name == "saltelli":
+        return int(options["samples"]) * (2 * k + 2 if options["second_order"] else k + 2)
+    return len(options["cases"])      # list, csv
 
 
 def expand(name: str, options: Mapping[str, Any], factors: list[Factor], seed: int) -> list[Case]:

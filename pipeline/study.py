@@ -44,6 +44,10 @@ FACTOR_KINDS = ("scale", "values", "range")
 SAFE_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,99}$")
 DEFAULT_SOLVER = "reference"
 MEASURED_COLUMNS = {"gallery_pressure_pa": 1.0, "gallery_pressure_bar": 1.0e5}   # -> Pa
+# bounds checked before anything is built (raised with --max-runs / --max-samples):
+MAX_RUNS = 100_000            # design rows: each becomes a pump, a run id and a row in memory
+MAX_SAMPLES = 2_000_000       # output samples per run (~20 float columns: ~320 MB in a worker)
+SOLVER_METHODS = ("Radau", "BDF", "LSODA", "RK45", "RK23", "DOP853")   # scipy solve_ivp (reference solver)
 
 
 class StudyError(ValueError):
@@ -195,11 +199,14 @@ def read_study_yaml(source: Path, what: str = "study") -> Any:
         raise StudyError(source, "<file>", f"cannot read: {err}") from None
 
 
-def load_study(path: str | Path, overrides: Mapping[str, Any] | None = None, *, expand: bool = True) -> Study:
+def load_study(path: str | Path, overrides: Mapping[str, Any] | None = None, *, expand: bool = True,
+               max_runs: int = MAX_RUNS, max_samples: int = MAX_SAMPLES) -> Study:
     """Read and validate a whole study file; raises :class:`StudyError` on the first problem.
 
     ``expand`` False skips the last check, that the design expands to at least one run (it
-    imports SciPy's samplers and builds every case); call :func:`check_runs` later.
+    imports SciPy's samplers and builds every case); call :func:`check_runs` later.  The design
+    size (at most ``max_runs`` rows) and each run's output samples (at most ``max_samples``) are
+    computed and bounded before any case is built.
     """
     source = Path(path)
     data = read_study_yaml(source)
@@ -208,7 +215,7 @@ def load_study(path: str | Path, overrides: Mapping[str, Any] | None = None, *, 
                                                 f"got {type(data).__name__}")
     for key, value in (overrides or {}).items():
         _apply_override(data, key, value)
-    return _Loader(source.resolve(), data).study(expand=expand)
+    return _Loader(source.resolve(), data, max_runs=max_runs, max_samples=max_samples).study(expand=expand)
 
 
 def check_runs(study: Study) -> None:
@@ -219,8 +226,9 @@ def check_runs(study: Study) -> None:
 class _Loader:
     """Validates one study mapping section by section."""
 
-    def __init__(self, source: Path, data: dict[str, Any]):
+    def __init__(self, source: Path, data: dict[str, Any], max_runs: int = MAX_RUNS, max_samples: int = MAX_SAMPLES):
         self.source, self.data = source, data
+        self.max_runs, self.max_samples = max_runs, max_samples
 
     def error(self, key: str, message: str) -> StudyError:
         return StudyError(self.source, key, message)
@@ -244,6 +252,10 @@ class _Loader:
             options = designs.check_design(design, raw_options, factors)
         except DesignError as err:
             raise self.error(err.key, err.detail) from None
+        size = designs.design_size(design, options, factors)
+        if size > self.max_runs:
+            raise self.error("design", f"{design} expands to {size:,} runs; allowed: at most {self.max_runs:,} "
+                                       "(raise the limit with --max-runs N)")
         measured_path, measured = self._measured()
         study = Study(
             name=name, source=self.source, pump_path=pump_path, pump=pump, scenario=scenario,
@@ -296,6 +308,12 @@ class _Loader:
         rate = scenario.get("output_rate_hz", 10.0)
         if not _is_number(rate) or rate <= 0:
             raise self.error("scenario.output_rate_hz", f"got {rate!r}; allowed: a number > 0 [Hz]")
+        duration = getattr(profile, "duration_s", None)
+        if duration is not None and math.floor(duration * rate) + 1 > self.max_samples:
+            raise self.error("scenario.output_rate_hz",
+                             f"{rate:g} Hz over the profile's {duration:g} s makes {math.floor(duration * rate) + 1:.3g} "
+                             f"output samples per run; allowed: duration_s x output_rate_hz <= {self.max_samples:,} "
+                             "(lower either, or raise the limit with --max-samples N)")
         return profile, float(rate), {"profile": dict(scenario["profile"]), "output_rate_hz": float(rate)}
 
     def _design_spec(self) -> tuple[str, dict[str, Any]]:
@@ -366,11 +384,7 @@ class _Loader:
             path = _resolve(self.source, options["path"])
             if not path.is_file():
                 raise self.error("design.path", f"{options['path']!r} -> {path} does not exist")
-            try:
-                frame = pd.read_csv(path, comment="#")
-            except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as err:
-                raise self.error("design.path", f"{path}: not a readable CSV: {err}") from None
-            options = {**options, "path": str(path), "cases": frame.to_dict(orient="records")}
+            options = {**options, "path": str(path), "cases": self._csv_cases(path, numeric_keys(pump))}
         rows = options.get("cases")
         allowed = numeric_keys(pump)
         for i, row in enumerate(rows if isinstance(rows, list) else []):
@@ -379,6 +393,49 @@ class _Loader:
                     raise self.error(f"design.cases[{i}].{key}", "unknown parameter key; allowed: a numeric "
                                      "pump parameter or 'label'" + _did_you_mean(key, allowed))
         return options
+
+    def _csv_cases(self, path: Path, allowed: list[str]) -> list[dict[str, Any]]:
+        """The rows of a csv design, each cell checked: a row with more or fewer cells than the
+        header is refused (pandas would shift its columns or fill NaN silently), and an error
+        names the file's line and column.  Lines starting with '#' and blank lines are skipped."""
+        import csv
+
+        try:
+            with open(path, encoding="utf-8", newline="") as fh:
+                lines = [(n, row) for n, row in enumerate(csv.reader(fh), start=1)
+                         if row and not row[0].lstrip().startswith("#") and any(c.strip() for c in row)]
+        except (OSError, UnicodeDecodeError, csv.Error) as err:
+            raise self.error("design.path", f"{path}: not a readable CSV: {err}") from None
+        if not lines:
+            raise self.error("design.path", f"{path}: empty; allowed: a header of parameter keys, then one row a case")
+        header_line, header = lines[0]
+        header = [h.strip() for h in header]
+        for j, key in enumerate(header):
+            if key != "label" and key not in allowed:
+                raise self.error("design.path", f"{path} line {header_line}, column {j + 1}: {key!r} is not a "
+                                 "numeric pump parameter or 'label'" + _did_you_mean(key, allowed))
+        if len(set(header)) != len(header):
+            raise self.error("design.path", f"{path} line {header_line}: a column name repeats; allowed: each once")
+        cases = []
+        for n, row in lines[1:]:
+            if len(row) != len(header):
+                raise self.error("design.path", f"{path} line {n}: {len(row)} cell(s), the header has {len(header)}; "
+                                 "allowed: one cell per column in every row")
+            case: dict[str, Any] = {}
+            for key, cell in zip(header, row):
+                if key == "label":
+                    case[key] = cell.strip()
+                    continue
+                try:
+                    value = float(cell)
+                except ValueError:
+                    value = math.nan
+                if not math.isfinite(value):
+                    raise self.error("design.path", f"{path} line {n}, column {key}: got {cell.strip()!r}; "
+                                     "allowed: a finite number")
+                case[key] = value
+            cases.append(case)
+        return cases
 
     def _measured(self) -> tuple[Path | None, pd.DataFrame | None]:
         value = self.data.get("measured")
@@ -432,12 +489,22 @@ class _Loader:
         if not isinstance(value, dict):
             raise self.error("solver_options", f"got {value!r}; allowed: a mapping of solver options")
         allowed = _solver_option_names()
+        solver = self.data.get("solver", DEFAULT_SOLVER)
         for key, v in value.items():
             if key not in allowed:
                 raise self.error(f"solver_options.{key}", "unknown option; allowed: " + ", ".join(allowed)
                                  + " (the per-run wall-time limit is timeout_s)" + _did_you_mean(key, allowed))
-            if key != "method" and not _is_number(v):
-                raise self.error(f"solver_options.{key}", f"got {v!r}; allowed: a finite number")
+            if key == "method":
+                methods = SOLVER_METHODS if solver == "reference" else ("Radau",)   # fast: always Radau IIA(5)
+                if v not in methods:
+                    raise self.error("solver_options.method", f"got {v!r}; allowed for solver {solver}: "
+                                     + ", ".join(methods) + _did_you_mean(str(v), methods))
+                continue
+            lo, integer, what = _SOLVER_OPTION_RANGES.get(key, (None, False, "a finite number"))
+            ok = _is_number(v) and (not integer or isinstance(v, int)) and (lo is None or v >= lo) \
+                and not (key in ("rtol", "atol_pu", "max_step_s") and v <= 0) and not (key == "rtol" and v >= 1)
+            if not ok:
+                raise self.error(f"solver_options.{key}", f"got {v!r}; allowed: {what}")
         return dict(value)
 
     def _timeout(self) -> float | None:
@@ -461,6 +528,15 @@ class _Loader:
             raise self.error("design", f"cannot expand {study.design!r}: {err}") from None
         if n == 0:
             raise self.error("design", "expands to no runs")
+
+
+_SOLVER_OPTION_RANGES = {    # option: (lower bound, integer, what is allowed)
+    "rtol": (None, False, "a number with 0 < rtol < 1"),
+    "atol_pu": (None, False, "a number > 0 [per unit of stroke]"),
+    "max_step_s": (None, False, "a number > 0 [s]"),
+    "max_events": (1, True, "an integer >= 1"),
+    "max_zero_length_restarts": (0, True, "an integer >= 0"),
+}
 
 
 def _solver_option_names() -> tuple[str, ...]:
