@@ -73,7 +73,7 @@ from . import kernels
 from .profiles import SpeedProfile
 from .solver import (BODY_NAMES, FREE, LOWER, STATUS_FAILED, STATUS_OK, STATUS_TIMEOUT, UPPER,
                      SAMPLE_FRACTIONS, SolverOptions, Trajectory, _atol, output_grid)
-from .system import OperatingPoint, PumpSystem
+from .system import RELEASE_STROKES, OperatingPoint, PumpSystem
 
 __all__ = ["integrate_fast", "operating_points", "DEFAULT_OPTIONS", "EVENT_NAMES", "KERNELS_DIGEST"]
 
@@ -83,6 +83,7 @@ DEFAULT_OPTIONS = SolverOptions(rtol=1e-4, atol_pu=1e-6)
 
 _WALL_CHECK_STEPS = 2000  # read the wall clock every this many accepted steps
 _EVENT_EPS = 1e-12        # stop events fire 1e-12 strokes beyond the stop, as in solver.py
+_RELEASE_STROKES = RELEASE_STROKES  # release margin in strokes of spring force (PumpSystem.release_margin)
 _VELOCITY_RATE = 1e3      # [1/s] velocity tolerance >= position tolerance per millisecond
 _STAB_CAP = 0.5           # h*|lambda| limit for unstable modes
 _JAC_MAX_AGE_S = 0.5      # refresh the Jacobian (and the stability check) at least this often
@@ -534,14 +535,16 @@ def _radau_step(t, t_b, y, f_cur, seg, held, table, kc, rtol, atol, typ, max_ste
 # -- events and the stop transitions -------------------------------------------------------------
 @_jit
 def _event_value(kind, body, t, y, seg, lower, upper, overlap, table, kc):
-    """Value of one event function: 0 lower stop, 1 upper stop, 2 release (static force), 3 crack."""
+    """Value of one event function: 0 lower stop, 1 upper stop, 2 / 4 release from the lower / upper
+    stop (static force beyond PumpSystem.release_margin), 3 crack."""
     if kind == 0:
         return y[2 * body] - lower[body] + _EVENT_EPS * upper[body]
     if kind == 1:
         return y[2 * body] - upper[body] - _EVENT_EPS * upper[body]
-    if kind == 2:
+    if kind == 2 or kind == 4:
         f_s, f_r = _k_static_forces(seg[1] + seg[2] * (t - seg[0]), y[0], y[2], table, kc)
-        return f_s if body == 0 else f_r
+        margin = _RELEASE_STROKES * (kc.k_s if body == 0 else kc.k_r) * upper[body]
+        return (f_s if body == 0 else f_r) + (-margin if kind == 2 else margin)
     return y[0] - overlap
 
 
@@ -555,7 +558,7 @@ def _active_events(mode, overlap, ev_kind, ev_body, ev_dir):
             ev_kind[m + 1], ev_body[m + 1], ev_dir[m + 1] = 1, body, 1.0
             m += 2
         else:
-            ev_kind[m], ev_body[m] = 2, body
+            ev_kind[m], ev_body[m] = (2 if mode[body] == LOWER else 4), body
             ev_dir[m] = 1.0 if mode[body] == LOWER else -1.0
             m += 1
     if overlap > 0.0 and mode[0] == FREE:
@@ -664,7 +667,7 @@ def _transition(y, t, n_rpm, mode, fired, m_ev, ev_kind, ev_body, skip, lower, u
                 y[2 * body], y[2 * body + 1] = lower[body], 0.0
             elif ev_kind[e] == 1:
                 y[2 * body], y[2 * body + 1] = upper[body], 0.0
-            elif ev_kind[e] == 2:
+            elif ev_kind[e] == 2 or ev_kind[e] == 4:
                 skip[body] = True
     for e in range(m_ev):
         if fired[e] and ev_kind[e] == 3:

@@ -15,14 +15,17 @@ from typing import Mapping
 import numpy as np
 import pandas as pd
 
-__all__ = ["METRIC_NAMES", "run_metrics", "nan_metrics", "OSCILLATION_THRESHOLD_PU"]
+__all__ = ["METRIC_NAMES", "FLAG_NAMES", "run_metrics", "nan_metrics", "OSCILLATION_THRESHOLD_PU"]
 
 METRIC_NAMES = (
     "cracking_speed_rpm", "onset_speed_rpm", "regulated_pressure_pa", "max_gallery_pressure_pa",
     "min_gallery_pressure_pa", "min_eccentricity_pu", "max_valve_opening_pu", "ripple_pa", "oscillating",
     "overshoot_pa", "cycle_energy_j", "fixed_pump_energy_j", "energy_saved_j", "solver_steps", "solver_nfev",
-    "wall_time_s", "rmse_pa", "max_error_pa", "max_window_bernoulli_ratio",
+    "wall_time_s", "rmse_pa", "max_error_pa", "max_window_bernoulli_ratio", "open_from_start",
+    "regulating_from_start",
 )
+# flags: None where a run has no value (failed), never False
+FLAG_NAMES = ("oscillating", "open_from_start", "regulating_from_start")
 
 # a sustained swing of P_g larger than this (per unit of the pressure base) counts as oscillation
 OSCILLATION_THRESHOLD_PU = 0.02
@@ -33,7 +36,8 @@ _OVERSHOOT_WINDOW_S = 2.0
 
 def nan_metrics() -> dict:
     out = {name: np.nan for name in METRIC_NAMES}
-    out["oscillating"] = None
+    for name in FLAG_NAMES:
+        out[name] = None
     return out
 
 

@@ -111,6 +111,9 @@ class Geometry(_Checked):
     vane_thickness: float = _num(0.0, unit="m")
     max_eccentricity: float = _num(0.0, lo_open=True, unit="m")
     speed_ratio: float = _num(0.0, lo_open=True, default=1.0)
+    # pump shaft speed up to which the inlet fills the chambers; the model has no inlet, so above
+    # it it would go on regulating as if it did (model.steady.characteristic warns, simulate says so)
+    max_speed_rpm: float = _num(0.0, lo_open=True, default=6000.0, unit="rpm")
 
     def __post_init__(self):
         super().__post_init__()
@@ -131,8 +134,10 @@ class Oil(_Checked):
     """Oil properties; with ``temperature_c`` set, nu(T) by Walther and rho(T) (model-spec §5).
 
     Walther / ASTM D341: log10 log10(nu + 0.7) = A - B log10(T), nu in cSt, T in K (5W-30:
-    A = 7.9999, B = 3.1077).  rho(T) = rho_15 (1 - 6.5e-4 (T - 15)) when ``density_15c`` is given,
-    else ``density`` is used as is.  Give either ``kinematic_viscosity`` or ``temperature_c``.
+    A = 7.9999, B = 3.1077).  rho(T) = rho_15 (1 - 6.5e-4 (T - 15)) from ``density_15c``.  Give
+    either ``density`` and ``kinematic_viscosity`` (at the operating temperature), or
+    ``temperature_c`` and ``density_15c``: a ``density`` next to ``temperature_c`` is refused, since
+    it would be used uncorrected at a temperature it was not measured at.
     """
 
     _section = "oil"
@@ -154,13 +159,18 @@ class Oil(_Checked):
         if self.kinematic_viscosity is not None:
             raise ParameterError("oil.kinematic_viscosity", f"got {self.kinematic_viscosity:g} together with "
                                  "oil.temperature_c; allowed: one of the two (null this one)")
-        if self.density is None and self.density_15c is None:
-            raise ParameterError("oil.density", "missing; allowed: a number > 0 (or give oil.density_15c)")
+        if self.density is not None:
+            raise ParameterError("oil.density", f"got {self.density:g} together with oil.temperature_c; allowed: "
+                                 "oil.density_15c (the 15 C density, corrected to oil.temperature_c) instead "
+                                 "(null this one)")
+        if self.density_15c is None:
+            raise ParameterError("oil.density_15c", "missing; allowed: a number > 0 [kg/m3] (the 15 C density) "
+                                 "with oil.temperature_c")
 
     @property
     def density_kgm3(self) -> float:
-        """rho [kg/m3] at the oil temperature."""
-        if self.temperature_c is not None and self.density_15c is not None:
+        """rho [kg/m3] at the oil temperature (model-spec §5's linear rho(T) when temperature_c is set)."""
+        if self.temperature_c is not None:
             return self.density_15c * (1.0 - 6.5e-4 * (self.temperature_c - 15.0))
         return self.density
 

@@ -84,6 +84,15 @@ def _event_speed(trajectory: Trajectory, profile: SpeedProfile, names) -> float:
     return np.nan
 
 
+def _free_at_start(trajectory: Trajectory, body: str) -> bool:
+    """Whether ``body`` starts off its lower stop: its force at t = 0 points away from the stop.
+
+    Both solvers log "<body> hits lower stop" at t = 0 when they hold a body there; a body
+    they do not hold opens at the first instant, below the profile's first speed.
+    """
+    return not any(t == 0.0 and name == f"{body} hits lower stop" for t, name in trajectory.events)
+
+
 def simulate(pump: Pump, scenario: Scenario, *, solver: str = "reference", options: SolverOptions | None = None,
              wall_time_limit_s: float | None = None, measured: pd.DataFrame | None = None,
              system: PumpSystem | None = None) -> SimulationResult:
@@ -94,7 +103,9 @@ def simulate(pump: Pump, scenario: Scenario, *, solver: str = "reference", optio
         frame = characteristic(system, scenario.profile.speeds_rpm)
         out = _steady_metrics(frame, system)
         out["wall_time_s"] = time.perf_counter() - wall0
-        return SimulationResult(True, "ok", "ok", frame, out, wall_time_s=out["wall_time_s"])
+        message = "ok" + _start_note(out, float(np.min(scenario.profile.speeds_rpm)), "the valve is open",
+                                     "the ring regulates")
+        return SimulationResult(True, "ok", message, frame, out, wall_time_s=out["wall_time_s"])
     if solver not in SOLVERS:
         raise ValueError(f"solver: got {solver!r}; allowed: {', '.join(SOLVERS)}")
     options = options or DEFAULT_OPTIONS[solver]()
@@ -116,10 +127,38 @@ def simulate(pump: Pump, scenario: Scenario, *, solver: str = "reference", optio
         crack = ("spool cracks open",) if pump.spool.overlap > 0 else ("spool leaves lower stop",)
         out["cracking_speed_rpm"] = _event_speed(traj, profile, crack)
         out["onset_speed_rpm"] = _event_speed(traj, profile, ("ring leaves lower stop",))
+        # a profile that starts above the cracking (onset) speed: the speed is below the profile's
+        # first one, not measurable here -- NaN with a flag and a message, not NaN alone
+        out["open_from_start"] = _free_at_start(traj, "spool")
+        out["regulating_from_start"] = _free_at_start(traj, "ring")
+        if out["open_from_start"]:
+            out["cracking_speed_rpm"] = np.nan
+        if out["regulating_from_start"]:
+            out["onset_speed_rpm"] = np.nan
+    message = (traj.message + _start_note(out, float(profile.speed(0.0)), "the valve is open", "the ring regulates")
+               + _range_note(pump, float(np.max(profile.speeds_rpm))))
     wall = time.perf_counter() - wall0
     out.update(solver_steps=traj.nsteps, solver_nfev=traj.nfev, wall_time_s=wall)
-    return SimulationResult(traj.success, status, traj.message, frame, out, steps=traj.nsteps, nfev=traj.nfev,
+    return SimulationResult(traj.success, status, message, frame, out, steps=traj.nsteps, nfev=traj.nfev,
                             wall_time_s=wall, events=list(traj.events))
+
+
+def _range_note(pump: Pump, top_speed_rpm: float) -> str:
+    """'; ... above geometry.max_speed_rpm ...' when the profile leaves the model's speed range, else ''."""
+    top = top_speed_rpm * pump.geometry.speed_ratio
+    if top <= pump.geometry.max_speed_rpm:
+        return ""
+    return (f"; the pump reaches {top:g} rpm, above geometry.max_speed_rpm = {pump.geometry.max_speed_rpm:g} rpm "
+            "(inlet filling): the results there are not valid")
+
+
+def _start_note(metrics: dict, first_speed_rpm: float, valve_text: str, ring_text: str) -> str:
+    """'; the valve is open from the start (...)' for the flags that are set, else ''."""
+    notes = [f"{text} from the start (it {what} below {first_speed_rpm:g} rpm, the first speed)"
+             for flag, text, what in (("open_from_start", valve_text, "cracks"),
+                                      ("regulating_from_start", ring_text, "sets in"))
+             if metrics.get(flag)]
+    return "".join(f"; {n}" for n in notes)
 
 
 def _samples(system: PumpSystem, traj, profile) -> dict[str, np.ndarray]:
@@ -141,9 +180,11 @@ def _steady_metrics(frame: pd.DataFrame, system: PumpSystem) -> dict:
     n = frame["engine_speed_rpm"].to_numpy()
     reg = frame["ring_position_m"].to_numpy() > 0
     opened = frame["valve_opening_m"].to_numpy() > 0
+    lowest = np.argmin(n)      # open (regulating) at the lowest speed given: the first speed is not known
     out.update(
-        cracking_speed_rpm=float(n[opened].min()) if opened.any() else np.nan,
-        onset_speed_rpm=float(n[reg].min()) if reg.any() else np.nan,
+        cracking_speed_rpm=float(n[opened].min()) if opened.any() and not opened[lowest] else np.nan,
+        onset_speed_rpm=float(n[reg].min()) if reg.any() and not reg[lowest] else np.nan,
+        open_from_start=bool(opened[lowest]), regulating_from_start=bool(reg[lowest]),
         regulated_pressure_pa=float(frame["gallery_pressure_pa"][reg].mean()) if reg.any() else np.nan,
         max_gallery_pressure_pa=float(frame["gallery_pressure_pa"].max()),
         min_gallery_pressure_pa=float(frame["gallery_pressure_pa"].min()),

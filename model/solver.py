@@ -4,7 +4,8 @@ The stops are the thesis' saturated integrators (model-spec §2), implemented by
 a body is either *free* (both its states integrate) or *held* at a stop (position fixed, velocity
 zero).  A free body that reaches a stop is stopped there (its velocity is set to zero) and is held
 while its static force pushes into the stop; a held body is released the instant that force
-reverses.  Every switch is located as a terminal event of ``scipy.integrate.solve_ivp`` and the
+reverses (points away by more than ``PumpSystem.release_margin``, the spring force of 1e-12 of its
+stroke, so that a body held with exactly zero force stays held).  Every switch is located as a terminal event of ``scipy.integrate.solve_ivp`` and the
 integration restarts from it; the speed-profile knots are segment ends.  No clipping after the
 fact, no penalty spring.
 """
@@ -89,6 +90,7 @@ class _Modes:
     def __init__(self, system: PumpSystem):
         self.system = system
         self.mode = [FREE, FREE]
+        self.cracked = False   # spool beyond the overlap (the side of the last 'crack' event)
 
     def held(self):
         return tuple(m != FREE for m in self.mode)
@@ -133,9 +135,11 @@ def _event_functions(system: PumpSystem, modes: _Modes, speed):
             g_lo.body = g_hi.body = body
             g_lo.kind, g_hi.kind = "lower", "upper"
             fns += [g_lo, g_hi]
-        else:
-            def g_force(t, y, body=body):
-                return float(system.static_forces(speed(t), y[0], y[2])[body])
+        else:  # released when the force exceeds the margin away from the stop
+            off = -system.release_margin[body] if m == LOWER else system.release_margin[body]
+
+            def g_force(t, y, body=body, off=off):
+                return float(system.static_forces(speed(t), y[0], y[2])[body]) + off
             g_force.direction = 1.0 if m == LOWER else -1.0
             g_force.body, g_force.kind = body, "release"
             fns.append(g_force)
@@ -143,7 +147,9 @@ def _event_functions(system: PumpSystem, modes: _Modes, speed):
     if overlap > 0.0 and modes.mode[SPOOL] == FREE:
         def g_crack(t, y):
             return y[0] - overlap
-        g_crack.direction = 0.0
+        # only the crossing back: restarting on the root, the event function is ~0 on either
+        # side and a two-way event would fire again at the same instant (zero-length restarts)
+        g_crack.direction = -1.0 if modes.cracked else 1.0
         g_crack.body, g_crack.kind = SPOOL, "crack"
         fns.append(g_crack)
     for g in fns:
@@ -240,9 +246,16 @@ def integrate(system: PumpSystem, profile: SpeedProfile, output_rate_hz: float =
                 if t_b - t_c < 1e-9 * STABILITY_CHUNK_S:
                     t_c = t_b
                 max_step = min(options.max_step_s, stability_cap(system, speed(t), y, held))
-                sol = _solve_ivp()(fun, (t, t_c), y, method=options.method, rtol=options.rtol, atol=atol,
-                                events=event_fns, dense_output=True, max_step=max_step,
-                                first_step=None if last_h is None else min(last_h, t_c - t, max_step))
+                try:
+                    sol = _solve_ivp()(fun, (t, t_c), y, method=options.method, rtol=options.rtol, atol=atol,
+                                       events=event_fns, dense_output=True, max_step=max_step,
+                                       first_step=None if last_h is None else min(last_h, t_c - t, max_step))
+                except (ValueError, ArithmeticError, np.linalg.LinAlgError) as err:
+                    # a non-finite Jacobian (scipy's LU refuses it) or state (the kernels' table index
+                    # of a NaN eccentricity): a numerical failure is a result, as in model/fast.py
+                    status = STATUS_FAILED
+                    message = f"integration failed at t={t:.6g} s: {type(err).__name__}: {str(err)[:200]}"
+                    raise StopIteration from None
                 nfev += sol.nfev
                 nsteps += max(len(sol.t) - 1, 0)
                 if sol.status == -1:
@@ -303,7 +316,8 @@ def _at_event(system: PumpSystem, modes: _Modes, speed_rpm: float, y: np.ndarray
             released.append(g.body)
     for g in fired:
         if g.kind == "crack":
-            events.append((t, "spool cracks open" if y[1] > 0 else "spool closes"))
+            modes.cracked = g.direction > 0.0
+            events.append((t, "spool cracks open" if modes.cracked else "spool closes"))
     for body in released:
         where = "lower" if modes.mode[body] == LOWER else "upper"
         modes.mode[body] = FREE

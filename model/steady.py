@@ -8,12 +8,14 @@ bracketed root finds give the unique equilibrium.  The control flow is included.
 """
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pandas as pd
 
 from .system import PumpSystem, output_frame
 
-__all__ = ["equilibrium", "characteristic"]
+__all__ = ["equilibrium", "characteristic", "check_speeds", "ModelRangeWarning"]
 
 _XTOL = 1e-15
 
@@ -46,8 +48,36 @@ def equilibrium(system: PumpSystem, engine_speed_rpm: float) -> tuple[float, flo
     return _spool_equilibrium(system, engine_speed_rpm, x_r), x_r
 
 
-def characteristic(system: PumpSystem, speeds_rpm) -> pd.DataFrame:
-    """Steady operating points for a list of speeds, with the spec §7 columns (no time)."""
+class ModelRangeWarning(UserWarning):
+    """An operating point lies outside the speed range where the model holds."""
+
+
+def check_speeds(pump, speeds_rpm) -> np.ndarray:
+    """Engine speeds [rpm] as an array: refuses negative or non-finite ones, warns above the range.
+
+    The pump turns one way (a negative speed would give negative flows and P1 < 0); above
+    ``geometry.max_speed_rpm`` (pump shaft) a real inlet no longer fills the chambers, which the
+    model does not represent: it would go on regulating as if it did.
+    """
     speeds = np.asarray(speeds_rpm, dtype=float)
+    if not np.all(np.isfinite(speeds)) or np.any(speeds < 0.0):
+        bad = speeds[~np.isfinite(speeds) | (speeds < 0.0)]
+        raise ValueError(f"engine speed: got {bad.ravel()[0]:g} rpm; allowed: finite speeds >= 0 rpm")
+    limit = pump.geometry.max_speed_rpm
+    top = float(np.max(speeds, initial=0.0)) * pump.geometry.speed_ratio
+    if top > limit:
+        warnings.warn(f"pump speed {top:g} rpm is above geometry.max_speed_rpm = {limit:g} rpm, where the "
+                      "inlet no longer fills the chambers; the model does not represent that and its results "
+                      "there are not valid", ModelRangeWarning, stacklevel=3)
+    return speeds
+
+
+def characteristic(system: PumpSystem, speeds_rpm) -> pd.DataFrame:
+    """Steady operating points for a list of speeds, with the spec §7 columns (no time).
+
+    Speeds must be >= 0 rpm (ValueError); above ``geometry.max_speed_rpm`` it warns
+    (:class:`ModelRangeWarning`), see :func:`check_speeds`.
+    """
+    speeds = check_speeds(system.pump, speeds_rpm)
     xs, xr = np.array([equilibrium(system, n) for n in speeds]).T.reshape(2, -1)
     return output_frame(system, None, speeds, np.column_stack([xs, np.zeros_like(xs), xr, np.zeros_like(xr)]))

@@ -16,9 +16,14 @@ from . import circuit, kernels, ring, valve
 from .geometry import DisplacementTable, pump_flow
 from .params import Pump
 
-__all__ = ["PumpSystem", "OperatingPoint", "SPOOL", "RING", "STATE_NAMES"]
+__all__ = ["PumpSystem", "OperatingPoint", "SPOOL", "RING", "STATE_NAMES", "RELEASE_STROKES"]
 
 SPOOL, RING = 0, 1
+# A held body is released when its force points away from the stop by more than the spring force
+# of RELEASE_STROKES of its stroke (the margin by which the stop events fire beyond a stop): a body
+# held with exactly zero net force (no preload, no pressure yet) must stay held, not be released,
+# stopped and released again at the same instant.
+RELEASE_STROKES = 1e-12
 STATE_NAMES = ("spool_position_m", "spool_velocity_ms", "ring_position_m", "ring_velocity_ms")
 
 
@@ -61,6 +66,8 @@ class PumpSystem:
         self.upper = np.array([pump.spool_stroke, pump.geometry.max_eccentricity])
         self.mass = np.array([pump.spool.mass, pump.ring.mass])
         self.damping = np.array([pump.spool_damping, pump.ring_damping])
+        # [N] by which a held body's force must point away from its stop to release it (both solvers)
+        self.release_margin = RELEASE_STROKES * np.array([pump.spool.spring_rate, pump.ring.spring_rate]) * self.upper
         self.constants = kernels.constants(pump, len(self.displacement.eccentricity_m))
         self.table = [float(d) for d in self.displacement.displacement_m3]  # fast scalar indexing
 

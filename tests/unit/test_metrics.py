@@ -89,11 +89,13 @@ def test_reference_solver_develops_the_limit_cycle_of_an_unstable_design(referen
 
     The ramp (330 rpm/s) ends at 9 s: the capped solvers oscillate from ~8.0 s on, the uncapped
     reference glides until ~9.8 s (where rounding noise finally grows: a change of the kernels
-    in the last bits moved that point from beyond 10 s to 9.8 s).
+    in the last bits moved that point from beyond 10 s to 9.8 s).  The window law is the thesis'
+    Poiseuille law, on which this design is unstable from ~3000 rpm (a solver test: the pump is only
+    the vehicle; with the default combined law it is stable up to 4000 rpm, model.stability).
     """
     import model.solver as solver_module
 
-    pump = with_overrides(reference_pump, {"spool.damping": 5.0})
+    pump = with_overrides(reference_pump, {"spool.damping": 5.0, "valve.flow_law": "poiseuille"})
     scenario = Scenario(table([0.0, 9.0], [700.0, 3670.0]), 10.0)
     capped = simulate(pump, scenario, solver="reference")
     fast = simulate(pump, scenario, solver="fast")

@@ -35,3 +35,15 @@ def test_cold_oil_is_far_more_viscous_and_denser(walther_pump):
 def test_viscosity_and_temperature_together_is_an_error(reference_pump):
     with pytest.raises(ParameterError, match=r"oil.kinematic_viscosity: .* together with oil.temperature_c"):
         with_overrides(reference_pump, {"oil.temperature_c": 20.0})
+
+
+def test_density_next_to_a_temperature_is_refused(reference_pump, walther_pump):
+    """With temperature_c set, a bare ``density`` was used uncorrected (797.5 kg/m3 at 20 C, say);
+    now it is refused, and the 15 C density is corrected by rho_15 (1 - 6.5e-4 (T - 15)) (spec §5)."""
+    with pytest.raises(ParameterError, match=r"oil.density: got 797.5 together with oil.temperature_c; "
+                                             r"allowed: oil.density_15c"):
+        with_overrides(reference_pump, {"oil.temperature_c": 20.0, "oil.kinematic_viscosity": None})
+    with pytest.raises(ParameterError, match=r"oil.density_15c: missing"):
+        with_overrides(walther_pump, {"oil.density_15c": None})
+    warm = with_overrides(walther_pump, {"oil.temperature_c": 20.0}).oil
+    assert warm.density_kgm3 == pytest.approx(850.0 * (1 - 6.5e-4 * 5.0), rel=1e-12)

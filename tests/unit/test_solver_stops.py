@@ -23,6 +23,7 @@ class DrivenMass:
 
     lower = np.array([0.0, 0.0])
     upper = np.array([1.0, 10.0])
+    release_margin = np.array([1e-12, 1e-12])   # [N]: released once F > 1e-12 N (PumpSystem's analogue)
     pump = SimpleNamespace(spool=SimpleNamespace(overlap=0.0))
 
     def static_forces(self, t, x_s, x_r):

@@ -33,9 +33,14 @@ def test_scalar_kernels_equal_vectorised_submodels(reference_pump, variant):
         assert dpo == pytest.approx(op.orifice_dp_pa[i], rel=1e-9, abs=1e-6)
 
 
-def test_operating_point_conserves_flow_and_pressure(reference_system):
-    """Q_pump = Q_engine + Q_ctrl; P1 = P_g + dP_ofca; the control flow passes restrictor and window."""
-    system = reference_system
+@pytest.mark.parametrize("law", ["poiseuille", "orifice", "combined"])
+def test_operating_point_conserves_flow_and_pressure(reference_pump, law):
+    """Q_pump = Q_engine + Q_ctrl; P1 = P_g + dP_ofca; the control flow passes restrictor and window.
+
+    The window's drop P2 is recomputed from the flow by each law's own equation: eq 2.10
+    Q = K P2 (poiseuille), P2 = rho Q^2 / (2 (C_d A)^2) (orifice), their sum (combined).
+    """
+    system = PumpSystem(with_overrides(reference_pump, {"valve.flow_law": law}))
     pump = system.pump
     speed, xs, xr = _states(system, 300)
     frame = output_frame(system, None, speed, np.column_stack([xs, 0 * xs, xr, 0 * xr]))
@@ -44,9 +49,16 @@ def test_operating_point_conserves_flow_and_pressure(reference_system):
     np.testing.assert_allclose(frame.outlet_pressure_pa,
                                frame.gallery_pressure_pa + ofca_pressure_drop(frame.engine_flow_m3s, pump.circuit))
     q_restrictor = valve.restrictor_flow(frame.orifice_dp_pa, pump.orifice.discharge_coefficient, pump)
-    q_window = valve.valve_conductance(frame.valve_opening_m, pump) * frame.spring_chamber_pressure_pa
     np.testing.assert_allclose(q_restrictor, frame.control_flow_m3s, rtol=1e-9, atol=1e-15)
-    np.testing.assert_allclose(q_window, frame.control_flow_m3s, rtol=1e-9, atol=1e-15)
+    q = frame.control_flow_m3s.to_numpy()
+    flowing = q > 0
+    k = valve.valve_conductance(frame.valve_opening_m, pump)[flowing]
+    area = valve.segment_area(frame.valve_opening_m, 0.5 * pump.valve.hole_diameter)[flowing]
+    laminar = q[flowing] / k
+    turbulent = pump.oil.density * q[flowing] ** 2 / (2 * (pump.valve.discharge_coefficient * area) ** 2)
+    p2 = {"poiseuille": laminar, "orifice": turbulent, "combined": laminar + turbulent}[law]
+    assert flowing.sum() > 100
+    np.testing.assert_allclose(p2, frame.spring_chamber_pressure_pa[flowing], rtol=1e-8)
     np.testing.assert_allclose(frame.drive_power_w, frame.outlet_pressure_pa * frame.pump_flow_m3s)
 
 
