@@ -90,14 +90,14 @@ def _second(a, ab_j, ab_k, ba_j, b, var):
 
 
 def sobol(y, n_factors: int, *, second_order: bool, resamples: int = 100, conf_level: float = 0.95,
-          seed: int = 0) -> dict[str, Indices]:
+          seed: int = 0, pairs: bool = True) -> dict[str, Indices]:
     """Sobol indices S1, ST (and S2) of a Saltelli design, per output column.
 
     Rows are in SALib's order: per base sample ``A, AB_1..AB_k, [BA_1..BA_k,] B``.  Outputs are
     standardised per column first, as SALib does.  The bootstrap resamples the N base samples
     ``resamples`` times with ``numpy.random.default_rng(seed).integers(N, size=(N, resamples))``,
-    the draw SALib makes for a non-zero seed.  S2 is returned as ``(k, k, columns)`` with NaN on
-    and below the diagonal.
+    the draw SALib makes for a non-zero seed.  S2 (when the design has second order and ``pairs``)
+    is returned as ``(k, k, columns)`` with NaN on and below the diagonal.
     """
     y = _columns(y)
     k = n_factors
@@ -112,7 +112,7 @@ def sobol(y, n_factors: int, *, second_order: bool, resamples: int = 100, conf_l
     z = z_value(conf_level)
     cols = y.shape[1]
     out = {name: (np.full((k, cols), np.nan), np.full((k, cols), np.nan)) for name in ("S1", "ST")}
-    if second_order:
+    if second_order and pairs:
         out["S2"] = (np.full((k, k, cols), np.nan), np.full((k, k, cols), np.nan))
     with np.errstate(invalid="ignore", divide="ignore"):
         for part in _chunks(cols, (k + 6) * n * resamples):

@@ -179,7 +179,8 @@ class Method:
     and how to cut a prefix of the design (None: no convergence study)."""
 
     name: str
-    indices: Callable[[_Inputs, np.ndarray, "AnalysisOptions", int], dict[str, est.Indices]] | None
+    # (inputs, y, options, seed, pairs=...) -> indices; pairs=False skips second-order indices
+    indices: Callable[..., dict[str, est.Indices]] | None
     size_name: str = "runs"
     sizes: Callable[[_Inputs], tuple[int, int]] | None = None  # (size, rows per size unit)
     min_size: int = 0
@@ -188,17 +189,17 @@ class Method:
     time_resolved: bool = False
 
 
-def _sobol(inputs, y, opts, seed):
+def _sobol(inputs, y, opts, seed, pairs=True):
     return est.sobol(y, len(inputs.factors), second_order=inputs.options.get("second_order", True),
-                     resamples=opts.resamples, conf_level=opts.conf_level, seed=seed)
+                     resamples=opts.resamples, conf_level=opts.conf_level, seed=seed, pairs=pairs)
 
 
-def _morris(inputs, y, opts, seed):
+def _morris(inputs, y, opts, seed, pairs=True):
     return est.morris(inputs.x[: len(y)], y, num_levels=int(inputs.options.get("num_levels", 4)),
                       resamples=opts.resamples, conf_level=opts.conf_level, seed=seed)
 
 
-def _prcc(inputs, y, opts, seed, x=None):
+def _prcc(inputs, y, opts, seed, x=None, pairs=True):
     return est.prcc(inputs.x[: len(y)] if x is None else x, y, resamples=opts.resamples,
                     conf_level=opts.conf_level, seed=seed)
 
@@ -444,24 +445,38 @@ def _widths(method: Method, frame: pd.DataFrame) -> pd.DataFrame:
 
 def _verdict(inputs: _Inputs, method: Method, frame: pd.DataFrame, size: int, per: int,
              opts: AnalysisOptions, result: Analysis) -> str:
+    """One line per metric: are all CIs of its reported indices narrower than ``opts.width``, and
+    if not, the design size that would make them so (CI width ~ 1 / sqrt(size))."""
     full = frame[frame["size"] == size] if len(frame) else frame
     rep = _widths(method, full)
-    what = "mu* (relative to the largest mu* of its metric)" if method.name == "morris" else \
-        "/".join(method.reported)
+    what = "mu* / max mu*" if method.name == "morris" else "/".join(method.reported)
     if rep.empty:
         return "convergence: nothing to judge (no analysable metric)"
-    worst = rep.loc[rep["width"].idxmax()]
-    if worst["width"] < opts.width:
-        return (f"converged: every {opts.conf_level:.0%} CI of {what} is narrower than {opts.width:g} "
-                f"(widest {worst['width']:.3f}: {worst['metric']}, {worst['factor']}, {worst['index']})")
-    factor = (worst["width"] / opts.width) ** 2      # CI width ~ 1 / sqrt(size)
-    need = math.ceil(size * factor)
+    key = {"samples": "design.samples", "trajectories": "design.trajectories", "cases": "cases"}[method.size_name]
+    lines, needs = [], []
+    for metric, block in rep.groupby("metric", sort=False):
+        worst = block.loc[block["width"].idxmax()]
+        if not worst["width"] >= opts.width:
+            lines.append(f"  {metric}: converged (widest {worst['width']:.3f}: {worst['factor']} {worst['index']})")
+            continue
+        need = _next_size(inputs, size, worst["width"] / opts.width)
+        needs.append(need)
+        lines.append(f"  {metric}: not converged (widest {worst['width']:.3f}: {worst['factor']} "
+                     f"{worst['index']}); needs about {key}: {need}")
+    head = (f"convergence ({opts.conf_level:.0%} CI widths of {what} against {opts.width:g}, "
+            f"{key}: {size}): ")
+    if not needs:
+        return head + "every metric converged\n" + "\n".join(lines)
+    need = max(needs)
+    reuse = (f"the {result.n_runs} finished runs are reused (same seed)" if method.nested else
+             f"{inputs.design} designs are not nested, so a larger one reruns every run (sobol or halton "
+             "designs are nested)")
+    return (head + f"{len(needs)} of {len(lines)} metrics not converged; for all: {key}: {need} "
+            f"({need * per} design rows; {reuse})\n" + "\n".join(lines))
+
+
+def _next_size(inputs: _Inputs, size: int, ratio: float) -> int:
+    need = math.ceil(size * ratio ** 2)
     if inputs.design in ("saltelli", "sobol"):
-        need = 1 << math.ceil(math.log2(need))
-    key = {"samples": "design.samples", "trajectories": "design.trajectories", "cases": "more cases"}[method.size_name]
-    reuse = (f"; the {result.n_runs} finished runs are reused (same seed)" if method.nested else
-             f"; {inputs.design} designs are not nested, so a larger one reruns every run "
-             "(sobol or halton designs are)")
-    return (f"not converged: the widest CI of {what} is {worst['width']:.3f} > {opts.width:g} "
-            f"({worst['metric']}, {worst['factor']}, {worst['index']}); next: {key}: {need} "
-            f"({need * per} runs){reuse}")
+        need = 1 << math.ceil(math.log2(need))     # these sequences stay balanced at powers of 2
+    return need

@@ -11,6 +11,7 @@ of times where runs oscillate describe the sampled values, not the cycle's envel
 """
 from __future__ import annotations
 
+import itertools
 from pathlib import Path
 
 import numpy as np
@@ -24,20 +25,26 @@ __all__ = ["analyze", "load_signals", "write_recording"]
 
 
 def load_signals(layout: store.StudyLayout, run_ids, signals) -> tuple[np.ndarray, dict[str, np.ndarray]]:
-    """(time_s, {signal: (n_unique_runs, n_times)}) read from the stored series, one run at a time."""
+    """(time_s, {signal: (n_unique_runs, n_times)}) read from the stored series (a few files at once)."""
+    from concurrent.futures import ThreadPoolExecutor
+
     unique = list(pd.unique(np.asarray(run_ids, dtype=object)))
-    time = None
-    out: dict[str, np.ndarray] = {}
-    for i, rid in enumerate(unique):
-        table = pq.read_table(layout.timeseries_path(rid), columns=["time_s", *signals])
-        t = table.column("time_s").to_numpy()
-        if time is None:
-            time = t
-            out = {s: np.empty((len(unique), len(t))) for s in signals}
-        elif len(t) != len(time) or not np.array_equal(t, time):
-            raise ValueError(f"run {rid} has another output time grid than run {unique[0]}")
-        for s in signals:
-            out[s][i] = table.column(s).to_numpy()
+    columns = ["time_s", *signals]
+
+    def read(rid):
+        return pq.read_table(layout.timeseries_path(rid), columns=columns)   # pyarrow releases the GIL
+
+    with ThreadPoolExecutor(max_workers=8) as pool:
+        tables = pool.map(read, unique)
+        first = next(tables)
+        time = first.column("time_s").to_numpy()
+        out = {s: np.empty((len(unique), len(time))) for s in signals}
+        for i, table in enumerate(itertools.chain([first], tables)):
+            t = table.column("time_s").to_numpy()
+            if len(t) != len(time) or not np.array_equal(t, time, equal_nan=True):
+                raise ValueError(f"run {unique[i]} has another output time grid than run {unique[0]}")
+            for s in signals:
+                out[s][i] = table.column(s).to_numpy()
     return time, out
 
 
@@ -57,7 +64,7 @@ def analyze(inputs, method, opts, seed: int, result) -> None:
     frames, series = [], {}
     for signal in signals:
         y = by_run[signal][rows_of_design]                    # design rows x times
-        indices = method.indices(inputs, y, opts, seed)
+        indices = method.indices(inputs, y, opts, seed, pairs=False)    # no S2 over time
         for name, ind in indices.items():
             if ind.value.ndim != 2:
                 continue                                      # S2 over time: not stored

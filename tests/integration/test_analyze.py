@@ -98,8 +98,17 @@ def test_saltelli_study_indices_equal_salib_on_the_stored_data_over_time_too(in_
                                 num_resamples=50, seed=7)
     got_t = ts[np.isclose(ts["time_s"], 7.0) & (ts["signal"] == "gallery_pressure_pa") & (ts["index"] == "S1")]
     np.testing.assert_allclose(got_t.set_index("factor").loc[problem["names"], "value"], ref_t["S1"], atol=1e-10)
-    rrd = folder / "sensitivity.rrd"
-    assert rrd.is_file() and rrd.stat().st_size > 0
+    # the recording: per signal the base pump's signal [bar] and S1/ST of each factor over time
+    from pipeline.recording import entity_part, read_series
+
+    recorded = read_series(folder / "sensitivity.rrd")
+    st = ts[(ts["signal"] == "gallery_pressure_pa") & (ts["index"] == "ST") & (ts["factor"] == "ring.spring_rate")]
+    st = st[np.isfinite(st["value"])]
+    times_ns, values = recorded[f"/ST/gallery_pressure/{entity_part('ring.spring_rate')}"]
+    np.testing.assert_array_equal(times_ns, np.rint(st["time_s"].to_numpy() * 1e9).astype(np.int64))
+    np.testing.assert_allclose(values, st["value"], rtol=1e-15)
+    _, base_bar = recorded["/signal/gallery_pressure/base"]
+    assert 1.0 < base_bar.max() < 6.0          # a gallery pressure in bar, not Pa
 
 
 def test_morris_study_with_time_resolved_mu_star(in_tmp):
@@ -180,3 +189,19 @@ def test_bad_options_and_metrics_exit_2(in_tmp):
     assert bad.exit_code == 2 and "did you mean 'regulated_pressure_pa'" in bad.output
     assert invoke("analyze", folder, "--conf", "1.5").exit_code == 2
     assert invoke("analyze", in_tmp.tmp_path / "results" / "nothing").exit_code == 2
+
+
+def test_the_shipped_morris_study_analyses_the_regulated_pressure(in_tmp):
+    path = in_tmp.configs / "morris.yaml"
+    done = invoke("run", path, "--no-rrd", "--jobs", "2")
+    assert done.exit_code == 0, done.output
+    result = invoke("analyze", "results/morris", "-m", "regulated_pressure_pa", "-m", "oscillating", "--no-timeseries")
+    assert result.exit_code == 0, result.output
+    assert "not analysable: regulated_pressure_pa" not in result.output
+    table = pd.read_parquet("results/morris/sensitivity.parquet")
+    mu_star = table[(table["metric"] == "regulated_pressure_pa") & (table["index"] == "mu_star")]
+    assert len(mu_star) >= 8 and (mu_star["n_runs"] == len(pd.read_parquet("results/morris/runs.parquet"))).all()
+    # the spool preload force sets the regulated pressure: spool parameters lead, damping does not matter
+    ranked = list(mu_star.sort_values("value", ascending=False)["factor"])
+    assert set(ranked[:3]) == {"spool.diameter", "spool.spring_rate", "spool.precompression"}
+    assert set(ranked[-2:]) == {"spool.damping", "ring.damping"}

@@ -10,7 +10,7 @@ import yaml
 
 from pipeline.study import StudyError, load_study, parse_overrides
 
-SHIPPED = ("springs", "orifices", "thesis_ramp", "dyno", "lhs")
+SHIPPED = ("springs", "orifices", "thesis_ramp", "dyno", "lhs", "sobol", "morris")
 THESIS_SCALES = [0.5, 1.0, 1.5, 2.0]
 THESIS_RAMP = {"kind": "ramp", "start_rpm": 0, "end_rpm": 3000, "duration_s": 50}
 
