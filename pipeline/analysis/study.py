@@ -101,8 +101,8 @@ def _read(folder: Path) -> _Inputs:
     study = manifest["study"]
     design = study["design"]["name"]
     options = {k: v for k, v in study["design"].items() if k != "name"}
-    design_table = pd.read_parquet(layout.design_parquet)
-    runs = pd.read_parquet(layout.runs_parquet).set_index("run_id", drop=False)
+    design_table = store.read_table(layout.design_parquet)      # a corrupt file: CorruptFileError (exit 3)
+    runs = store.read_table(layout.runs_parquet).set_index("run_id", drop=False)
     factors = list(study.get("factors") or {})
     if not factors:   # list / csv designs: the factors are the columns the cases set
         factors = [c for c in design_table.columns if c not in ("case_index", "run_id", "label")]

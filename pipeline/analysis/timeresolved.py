@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+import pyarrow as pa
 import pyarrow.parquet as pq
 
 from .. import store
@@ -32,7 +33,11 @@ def load_signals(layout: store.StudyLayout, run_ids, signals) -> tuple[np.ndarra
     columns = ["time_s", *signals]
 
     def read(rid):
-        return pq.read_table(layout.timeseries_path(rid), columns=columns)   # pyarrow releases the GIL
+        path = layout.timeseries_path(rid)
+        try:
+            return pq.read_table(path, columns=columns)   # pyarrow releases the GIL: threads overlap
+        except pa.ArrowException as err:
+            raise store.CorruptFileError(path, str(err)) from None
 
     with ThreadPoolExecutor(max_workers=8) as pool:
         tables = pool.map(read, unique)
