@@ -8,6 +8,7 @@ Exit codes: 0 all runs ok, 1 some runs failed, 2 bad input (nothing written), 3 
 from __future__ import annotations
 
 import errno
+import os
 import signal
 import sys
 import traceback
@@ -163,7 +164,9 @@ def run(
     # the workers start now and warm up while the design is checked, expanded and planned,
     # unless this very study finished last time (then there is most likely nothing to run)
     done_before = not (force or rerun_failed or set_) and probably_complete(study, layout)
-    prestart = None if done_before else Prestart(study, jobs if jobs is not None else study.jobs, backend.value)
+    workers = jobs if jobs is not None else study.jobs
+    workers = min(workers if workers > 0 else (os.cpu_count() or 1), max(study.size, 1))   # none idle
+    prestart = None if done_before else Prestart(study, workers, backend.value)
     try:
         check_runs(study)
         outcome = run_study(study, layout, jobs=jobs, force=force, rerun_failed=rerun_failed,

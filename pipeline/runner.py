@@ -55,6 +55,7 @@ class RunTask:
     measured: pd.DataFrame | None
     layout: StudyLayout
     write_rrd: bool = False
+    owner_pid: int | None = None    # the study's main process: the worker exits when it is gone
 
 
 @dataclass(frozen=True)
@@ -96,6 +97,7 @@ class StudyOutcome:
 def execute(task: RunTask) -> RunOutcome:
     """Simulate one case and store it; runs inside a worker."""
     rc, layout = task.run_case, task.layout
+    watch_owner(task.owner_pid)
     rows = None
     if rc.pump is None:
         status, message, metrics = STATUS_INVALID, rc.invalid or "invalid parameters", {}
@@ -113,12 +115,64 @@ def execute(task: RunTask) -> RunOutcome:
         else:
             layout.timeseries_path(rc.run_id).unlink(missing_ok=True)   # no stale series for a failure
             metrics = {k: result.metrics.get(k) for k in _KEEP_ON_FAILURE}
+    _exit_if_orphaned(task.owner_pid)     # never a record after the study's process (and its lock) is gone
     store.write_record(layout.record_path(rc.run_id), {
         "run_id": rc.run_id, "case_index": rc.case.index, "label": rc.case.label, "values": rc.case.values,
         "status": status, "message": message, "metrics": metrics, "timeseries_rows": rows,
         "solver": task.solver, "timeout_s": task.timeout_s, "model_version": MODEL_VERSION,
     })
     return RunOutcome(rc.run_id, rc.case.label, status, message)
+
+
+# ------------------------------------------------------------------- workers die with their study
+
+_OWNER_POLL_S = 0.2
+_watched: dict[str, Any] = {}       # per worker process: the owner pid watched, and how
+
+
+def _owner_alive(owner: int) -> bool:
+    """Whether the study's main process still runs.  A direct child (loky) compares its parent
+    pid, which changes the moment the parent dies (immune to pid reuse and to a zombie parent);
+    otherwise (Dask's nanny in between) the owner's /proc entry, a zombie counting as gone."""
+    if owner == os.getpid():
+        return True
+    if _watched.get("direct"):
+        return os.getppid() == owner
+    try:
+        with open(f"/proc/{owner}/stat", "rb") as fh:
+            return fh.read().rsplit(b")", 1)[1].split()[0] not in (b"Z", b"X")
+    except FileNotFoundError:
+        return False
+    except OSError:
+        try:
+            os.kill(owner, 0)
+        except ProcessLookupError:
+            return False
+        except PermissionError:
+            pass
+        return True
+
+
+def _exit_if_orphaned(owner: int | None) -> None:
+    if owner is not None and not _owner_alive(owner):
+        os._exit(0)          # the study was killed: stop now, write nothing more
+
+
+def watch_owner(owner: int | None) -> None:
+    """Start (once per worker process) a thread that ends the worker when ``owner`` dies: after
+    kill -9 or SIGTERM of the study no worker runs on (loky keeps idle workers ~5 min)."""
+    if owner is None or owner == os.getpid() or _watched.get("owner") == owner:
+        return
+    import threading
+
+    _watched.update(owner=owner, direct=os.getppid() == owner)
+
+    def watch() -> None:
+        while True:
+            time.sleep(_OWNER_POLL_S)
+            _exit_if_orphaned(owner)
+
+    threading.Thread(target=watch, name="vdop-doe-owner-watch", daemon=True).start()
 
 
 def _write_run_rrd(task: RunTask, timeseries: pd.DataFrame, metrics: dict[str, Any]) -> None:
@@ -213,14 +267,16 @@ def _inline(tasks: list[RunTask], jobs: int) -> Iterator[RunOutcome]:
 BACKENDS = {"loky": _loky, "dask": _dask, "inline": _inline}
 
 
-def _warm_worker(pump: Any, solver: str) -> int:
+def _warm_worker(pump: Any, solver: str, owner_pid: int | None = None) -> int:
     """What a worker loads before its first run: the imports, and the solver's compiled code.
 
     A 50 ms constant-speed run of the study's base pump; its result is thrown away, and a
-    failure here only means that the first real run pays the loading instead.
+    failure here only means that the first real run pays the loading instead.  The worker
+    watches the study's process from now on (:func:`watch_owner`).
     """
     from model.profiles import table
 
+    watch_owner(owner_pid)
     try:
         simulate(pump, Scenario(table([0.0, 0.05], [1000.0, 1000.0]), 100.0), solver=solver)
     except Exception:   # noqa: BLE001 - the real runs report whatever this was
@@ -247,7 +303,7 @@ class Prestart:
         workers = jobs if jobs > 0 else (os.cpu_count() or 1)
         with parallel_config(backend="loky", inner_max_num_threads=1):   # the run loop's settings
             self._pending = Parallel(n_jobs=jobs, return_as="generator_unordered")(
-                delayed(_warm_worker)(study.pump, study.solver) for _ in range(workers))
+                delayed(_warm_worker)(study.pump, study.solver, os.getpid()) for _ in range(workers))
 
     def wait(self) -> set[int]:
         """Until every warm-up task is back (the run loop then gets the same, warm workers).
@@ -341,7 +397,8 @@ def run_study(study: Study, layout: StudyLayout, *, jobs: int | None = None, for
         todo = plan(cases, records, force=force, rerun_failed=rerun_failed, timeout_s=study.timeout_s)
         scenario = Scenario(study.profile, study.output_rate_hz)
         tasks = [RunTask(rc, scenario, study.solver, study.solver_options, study.timeout_s, study.measured,
-                         layout, per_run) for rc in todo]
+                         layout, per_run, os.getpid()) for rc in todo]
+        jobs = _workers_for(jobs, len(tasks))           # no idle workers: at most one per run
         outcome = StudyOutcome(len(cases), 0, len(cases) - len(todo), pd.DataFrame(), 0.0,
                                duplicates=len(all_cases) - len(cases), archived=archived, restored=restored)
         meter = Progress(study.name, len(cases), outcome.skipped, progress) if progress else None
@@ -366,6 +423,12 @@ def run_study(study: Study, layout: StudyLayout, *, jobs: int | None = None, for
         if complete and recordings:  # rebuilt every time: cheap (<= max_runs runs) and never stale
             outcome.notes.append(write_study_overview(study, layout, cases, outcome.table, overview))
     return outcome
+
+
+def _workers_for(jobs: int, runs: int) -> int:
+    """Workers worth starting for ``runs`` runs: ``jobs`` (-1: every core), at most one per run."""
+    wanted = jobs if jobs > 0 else (os.cpu_count() or 1)
+    return max(1, min(wanted, runs))
 
 
 def _check_same_study(study: Study, layout: StudyLayout, previous: dict[str, Any] | None, force: bool) -> None:

@@ -82,6 +82,7 @@ class Study:
     rrd_per_run: bool | None
     description: str = ""
     raw: dict[str, Any] = field(default_factory=dict)
+    size: int = 0                         # design rows (duplicates included), known before expanding
 
     def cases(self) -> list[Case]:
         """Design rows in design order (duplicates kept, e.g. for SALib analysis)."""
@@ -263,7 +264,7 @@ class _Loader:
             design_options=options, seed=self._int("seed", 0, lo=0), jobs=self._jobs(),
             solver=self._solver(), solver_options=self._solver_options(), timeout_s=self._timeout(),
             measured_path=measured_path, measured=measured, rrd_per_run=self._optional_bool("rrd_per_run"),
-            description=str(self.data.get("description", "")), raw=self.data,
+            description=str(self.data.get("description", "")), raw=self.data, size=size,
         )
         if expand:
             self.check_runs(study)

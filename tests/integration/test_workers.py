@@ -1,0 +1,94 @@
+"""Workers die with their study (issue 12): after kill -9 or SIGTERM of the main process no
+worker goes on writing records, and none is left running; SIGTERM is handled like Ctrl-C (the
+summary, runs.parquet rebuilt from the records, exit 143).  --jobs above the number of runs
+starts no idle worker.  Every process a test starts is stopped by its pid.
+"""
+from __future__ import annotations
+
+import signal
+import time
+
+import pandas as pd
+import psutil
+import pytest
+
+from pipeline import cli, runner
+
+# 8 runs of a four-step speed profile (~0.3 s each): long enough to stop the study mid-way
+FACTORS = {"spool.spring_rate": {"scale": [0.8, 0.9, 1, 1.1, 1.2]}, "ring.spring_rate": {"scale": [0.5, 1, 1.5, 2]}}
+
+
+@pytest.fixture
+def started():
+    """Processes a test starts (and their children): killed by pid after the test."""
+    procs: list[psutil.Process] = []
+    yield procs
+    for proc in procs:
+        try:
+            proc.kill()
+        except psutil.NoSuchProcess:
+            pass
+
+
+def start_study(doe, started):
+    path = doe.write_study(factors=FACTORS, scenario={"profile": doe.steps, "output_rate_hz": 20})
+    proc = doe.popen("run", path, "--no-rrd", "--jobs", "2")
+    main = psutil.Process(proc.pid)
+    started.append(main)
+    records = doe.tmp_path / "results" / "small" / "records"
+    deadline = time.monotonic() + 60
+    while not (records.is_dir() and any(records.glob("*.json"))):
+        assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
+        time.sleep(0.01)
+    workers = main.children(recursive=True)
+    started.extend(workers)
+    assert workers                                         # the runs are in worker processes
+    return proc, workers, records
+
+
+def test_after_kill_9_no_worker_writes_a_record(doe, started):
+    proc, workers, records = start_study(doe, started)
+    proc.kill()
+    proc.wait(timeout=10)
+    before = {p.name for p in records.glob("*.json")}     # the main process is gone now
+    for _ in range(30):                                    # 3 s: a worker still running would finish a run
+        time.sleep(0.1)
+        assert {p.name for p in records.glob("*.json")} == before
+    gone, alive = psutil.wait_procs(workers, timeout=3)
+    assert not alive, alive
+    assert len(before) < 8                                 # it was stopped mid-way, not at the end
+    proc.communicate(timeout=10)                           # no worker holds its pipes either
+
+
+def test_sigterm_is_handled_like_ctrl_c(doe, started):
+    proc, workers, records = start_study(doe, started)
+    proc.send_signal(signal.SIGTERM)
+    stdout, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 143, stdout + stderr
+    assert "terminated: finished runs are saved" in stderr and "Traceback" not in stderr
+    table = pd.read_parquet(doe.tmp_path / "results" / "small" / "runs.parquet")
+    done = {p.stem for p in records.glob("*.json")}
+    assert set(table["run_id"]) == done and f"small: 8 run(s): {len(done)} ok" in stdout
+    gone, alive = psutil.wait_procs(workers, timeout=5)
+    assert not alive, alive
+    resumed = doe.cli("run", doe.tmp_path / "study.yaml", "--no-rrd", "--jobs", "2", rc=0)
+    assert f"{8 - len(done)} run now, {len(done)} already done" in resumed.stdout
+
+
+def test_jobs_above_the_number_of_runs_starts_no_idle_worker(doe, monkeypatch):
+    monkeypatch.chdir(doe.tmp_path)
+    asked = {}
+
+    def inline(tasks, jobs):
+        asked["run loop"] = jobs
+        return runner._inline(tasks, jobs)
+
+    class Spy(runner.Prestart):
+        def __init__(self, study, jobs, backend):
+            asked["prestart"] = jobs
+            super().__init__(study, jobs, "inline")          # starts nothing
+
+    monkeypatch.setitem(runner.BACKENDS, "loky", inline)
+    monkeypatch.setattr(cli, "Prestart", Spy)
+    doe.invoke("run", doe.write_study(), "--no-rrd", "--jobs", "8", rc=0)     # 3 runs
+    assert asked == {"prestart": 3, "run loop": 3}
