@@ -84,6 +84,7 @@ FIT_KEYS = {"starts": (int, 4), "max_evaluations": (int, 40), "diff_step": (floa
             "tolerance": (float, 1e-8), "include_base": (bool, True), "identifiability_tolerance": (float, 1e-3)}
 DEFAULT_SOLVER = "fast"
 UNDEFINED_RESIDUAL = 10.0       # residual of a target whose model value is undefined (10 norms off)
+ROUND_DIGITS = 6                # significant digits of the fitted values written out
 BOUND_MARGIN = 1e-6             # a parameter within this fraction of its range from a bound has hit it
 
 # metrics of runs.parquet that make sense as targets (not the solver's bookkeeping)
@@ -578,6 +579,7 @@ class Evaluator:
         self.jobs = cal.jobs if jobs is None else jobs
         self.backend = backend or ("inline" if self.jobs == 1 else "loky")
         self.cache: dict[tuple[float, ...], dict[str, float]] = {}
+        self.exact: dict[tuple[float, ...], dict[str, float]] = {}     # points given as parameter values
         self.runs_executed = 0
         self.evaluations = 0
         self.variants: dict[str, dict[str, dict]] = {}          # scenario -> {variant name: overrides}
@@ -589,7 +591,14 @@ class Evaluator:
         self.layouts = {s: store.study_layout(root / "runs", s) for s in self.variants}
 
     def pump_values(self, u) -> dict[str, float]:
-        return {p.key: p.value(ui) for p, ui in zip(self.cal.parameters, u)}
+        exact = self.exact.get(tuple(u))
+        return dict(exact) if exact is not None else {p.key: p.value(ui) for p, ui in zip(self.cal.parameters, u)}
+
+    def point(self, values: Mapping[str, float]) -> tuple[float, ...]:
+        """The unit-cube point of exactly these parameter values (e.g. rounded ones)."""
+        u = tuple(p.unit(values[p.key]) for p in self.cal.parameters)
+        self.exact[u] = {p.key: float(values[p.key]) for p in self.cal.parameters}
+        return u
 
     def _case_values(self, values: Mapping[str, float], overrides: Mapping[str, tuple[str, float]]) -> dict[str, float]:
         out = dict(values)
@@ -809,7 +818,11 @@ def _fit(cal: Calibration, ev: Evaluator, starts, t0: float) -> FitResult:
         if best is None or cost < best[0]:
             best = (cost, u)
     cost, u = best
-    values = ev.pump_values(u)
+    # the optimum rounded to ROUND_DIGITS significant digits (far below any target's resolution),
+    # so the pump file reads well; everything below is evaluated at exactly these values
+    values = {k: float(f"{v:.{ROUND_DIGITS}g}") for k, v in ev.pump_values(u).items()}
+    u = ev.point(values)
+    cost = 0.5 * float(np.sum(ev.residuals(u) ** 2))
     q = ev.quantities([u])[0]
     r = ev.residuals(u)
     targets = _target_table(cal, q, r)
@@ -978,7 +991,8 @@ def write_outputs(result: FitResult, root: Path, pump_destination: Path | None =
               f"Base pump file: {cal.pump_path.name}; fitted by bounded least squares (scipy least_squares, trf)\n"
               f"to {len(cal.targets)} target(s), {cal.solver} solver, best of {len(result.starts)} start(s):\n"
               + "".join(f"  {k} = {_format_number(v)}\n" for k, v in result.values.items())
-              + f"cost 0.5*sum(r^2) = {result.cost:.3g}; report: results/{cal.name}/fit_report.md")
+              + f"cost 0.5*sum(r^2) = {result.cost:.3g}; report: results/{cal.name}/fit_report.md\n"
+              f"Every other value is the base file's.")
     paths = {"pump": write_fitted_pump(cal.pump_path, result.values, root / "fitted_pump.yaml", header)}
     if pump_destination is not None:
         paths["pump_copy"] = write_fitted_pump(cal.pump_path, result.values, pump_destination, header)
