@@ -271,6 +271,30 @@ def _size(n: int) -> str:
 
 
 @app.command()
+def verify(folder: StudyFolder) -> None:
+    """Check every stored file of a study against its record (size, checksum, decoding); broken
+    runs lose their files so that the next run redoes them.  Exit 0 all sound, 3 something broken."""
+    layout = _layout(folder)
+    try:
+        with store.study_lock(layout):
+            found = store.verify(layout)
+    except LockError as err:
+        raise _fail(str(err)) from None
+    for run_id, reason in found.broken[:20]:
+        typer.echo(f"  broken: run {run_id}: {reason}")
+    if len(found.broken) > 20:
+        typer.echo(f"  ... {len(found.broken) - 20} more")
+    for path, reason in found.files:
+        typer.echo(f"  broken: {path.name} {reason}")
+    if not found.broken and not found.files:
+        typer.echo(f"{layout.root}: {found.checked} run(s) verified, every file sound")
+        raise typer.Exit(EXIT_OK)
+    typer.echo(f"{layout.root}: {found.checked} run(s) checked, {len(found.broken)} broken (their files removed), "
+               f"{len(found.files)} study file(s) broken; the next `vdop-doe run` of the study redoes and rewrites them")
+    raise typer.Exit(EXIT_ENVIRONMENT)
+
+
+@app.command()
 def view(
     folder: StudyFolder,
     run_id: Annotated[Optional[str], typer.Option("--run", help="A run id (or unique prefix) instead of the study overview.")] = None,

@@ -98,7 +98,7 @@ def execute(task: RunTask) -> RunOutcome:
     """Simulate one case and store it; runs inside a worker."""
     rc, layout = task.run_case, task.layout
     watch_owner(task.owner_pid)
-    rows = None
+    stored: dict[str, Any] = {}          # rows, bytes and checksum of the stored series (ok runs)
     if rc.pump is None:
         status, message, metrics = STATUS_INVALID, rc.invalid or "invalid parameters", {}
     else:
@@ -108,8 +108,8 @@ def execute(task: RunTask) -> RunOutcome:
         status, message = result.status, result.message
         if result.success:
             metrics = dict(result.metrics)
-            rows = store.write_timeseries(layout.timeseries_path(rc.run_id), rc.run_id, result.timeseries,
-                                          OUTPUT_UNITS)
+            stored = store.write_timeseries_checked(layout.timeseries_path(rc.run_id), rc.run_id, result.timeseries,
+                                                    OUTPUT_UNITS)
             if task.write_rrd:
                 _write_run_rrd(task, result.timeseries, metrics)
         else:
@@ -118,7 +118,7 @@ def execute(task: RunTask) -> RunOutcome:
     _exit_if_orphaned(task.owner_pid)     # never a record after the study's process (and its lock) is gone
     store.write_record(layout.record_path(rc.run_id), {
         "run_id": rc.run_id, "case_index": rc.case.index, "label": rc.case.label, "values": rc.case.values,
-        "status": status, "message": message, "metrics": metrics, "timeseries_rows": rows,
+        "status": status, "message": message, "metrics": metrics, "timeseries_rows": None, **stored,
         "solver": task.solver, "timeout_s": task.timeout_s, "model_version": MODEL_VERSION,
     })
     return RunOutcome(rc.run_id, rc.case.label, status, message)
@@ -538,9 +538,16 @@ def write_study_overview(study: Study, layout: StudyLayout, cases: list[RunCase]
 
     columns = recording.recorded_columns()   # half the stored columns: half the reading
 
+    broken: list[str] = []
+
     def runs() -> Iterable[Any]:
         for run_id, label in zip(ok["run_id"], ok["label"]):
-            frame = pd.read_parquet(layout.timeseries_path(run_id), columns=columns)
+            path = layout.timeseries_path(run_id)
+            if store.check_series(path, store.read_record(layout.record_path(run_id)) or {}):
+                broken.append(run_id)            # corrupted since it was written: redone next time
+                store.discard_run(layout, run_id)
+                continue
+            frame = pd.read_parquet(path, columns=columns)
             yield recording.RunSeries(run_id=run_id, label=label, timeseries=frame,
                                       colour_key=colour.get(run_id, 0.5))
 
@@ -549,7 +556,11 @@ def write_study_overview(study: Study, layout: StudyLayout, cases: list[RunCase]
         properties={"design": study.design, "seed": study.seed, "factors": ", ".join(factor_keys),
                     "pump": study.pump_path.name},
         max_runs=options.max_runs, decimate_to=options.decimate_to)
-    return f"{layout.study_rrd.name}: {summary.note}"
+    note = f"{layout.study_rrd.name}: {summary.note}"
+    if broken:
+        note += (f"\n{len(broken)} run(s) with a corrupted stored time series left out and removed "
+                 f"({', '.join(broken[:3])}{' ...' if len(broken) > 3 else ''}): the next run of the study redoes them")
+    return note
 
 
 @dataclass(frozen=True)

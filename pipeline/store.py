@@ -30,7 +30,8 @@ import math
 import os
 import re
 import uuid
-from dataclasses import dataclass
+import zlib
+from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
 from typing import Any, Callable, Iterable, Iterator, Mapping
@@ -41,7 +42,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 __all__ = ["PathError", "LockError", "OtherStudyError", "CorruptFileError", "read_table", "StudyLayout", "results_root", "study_layout", "atomic_write",
-           "write_timeseries", "write_record", "read_record", "trusted_records", "runs_table",
+           "write_timeseries", "write_timeseries_checked", "check_series", "verify", "Verified", "discard_run", "write_record", "read_record", "trusted_records", "runs_table",
            "write_table", "write_manifest", "read_manifest", "clean_temporaries", "archive_runs", "restore_runs",
            "archive_manifest", "foreign_files", "all_runs", "clean", "Cleaned", "study_lock",
            "read_runs", "METRIC_COLUMNS", "RESULTS_DIR"]
@@ -190,7 +191,15 @@ def _write_text(path: Path, text: str, *, fsync: bool = False) -> Path:
 
 
 def write_timeseries(path: Path, run_id: str, frame: pd.DataFrame, units: Mapping[str, str]) -> int:
-    """One run's time series with a leading ``run_id`` column and units in field metadata."""
+    """One run's time series with a leading ``run_id`` column and units in field metadata; returns
+    its rows (:func:`write_timeseries_checked` also returns its size and checksum)."""
+    return write_timeseries_checked(path, run_id, frame, units)["timeseries_rows"]
+
+
+def write_timeseries_checked(path: Path, run_id: str, frame: pd.DataFrame, units: Mapping[str, str]) -> dict[str, Any]:
+    """:func:`write_timeseries`, returning what the run's record keeps to check the file later:
+    ``timeseries_rows``, ``timeseries_bytes`` and ``timeseries_crc32`` (of the file's bytes,
+    computed on the encoded buffer before it is written: ~0.2 ms for a 0.6 MB run)."""
     names = tuple(frame.columns)                     # a tuple once: iterating pandas' string Index is slow
     schema = _timeseries_schema(names, tuple((name, units.get(name)) for name in names))
     values = frame.to_numpy(dtype=float)             # one call: pandas indexing costs ~0.1 ms a column
@@ -200,8 +209,31 @@ def write_timeseries(path: Path, run_id: str, frame: pd.DataFrame, units: Mappin
     # floats byte-stream-split (then snappy): 4x faster to write than pyarrow's default dictionary
     # encoding of every column, and ~25 % smaller; only the constant run_id is dictionary-encoded
     encoding = {name: "BYTE_STREAM_SPLIT" for name in names}
-    atomic_write(path, lambda tmp: pq.write_table(table, tmp, use_dictionary=["run_id"], column_encoding=encoding))
-    return table.num_rows
+    sink = pa.BufferOutputStream()
+    pq.write_table(table, sink, use_dictionary=["run_id"], column_encoding=encoding)
+    data = memoryview(sink.getvalue())
+    atomic_write(path, lambda tmp: tmp.write_bytes(data))
+    return {"timeseries_rows": table.num_rows, "timeseries_bytes": len(data), "timeseries_crc32": zlib.crc32(data)}
+
+
+def check_series(path: Path, record: Mapping[str, Any]) -> str | None:
+    """Why the stored series of an ``ok`` record cannot be trusted, or None when it can: the file
+    is missing, has another size or checksum than its record says, or does not decode (records
+    written before checksums existed are decoded in full instead)."""
+    try:
+        data = path.read_bytes()
+    except FileNotFoundError:
+        return "its time series is missing"
+    size, crc = record.get("timeseries_bytes"), record.get("timeseries_crc32")
+    if size is not None and len(data) != size:
+        return f"its time series has {len(data)} bytes, its record says {size}"
+    if crc is not None:
+        return None if zlib.crc32(data) == crc else "its time series does not match its checksum (corrupted)"
+    try:
+        rows = pq.read_table(pa.BufferReader(data)).num_rows
+    except (OSError, pa.ArrowException) as err:
+        return f"its time series does not decode ({str(err).splitlines()[0][:120]})"
+    return None if rows == record.get("timeseries_rows") else "its time series has another row count than its record"
 
 
 @lru_cache(maxsize=16)
@@ -257,7 +289,59 @@ def trusted_records(layout: StudyLayout, run_ids: Iterable[str]) -> dict[str, di
                 continue
             if rows != record.get("timeseries_rows"):
                 continue
+            size = record.get("timeseries_bytes")
+            if size is not None and ts.stat().st_size != size:     # a cheap check; verify() reads the bytes
+                continue
         out[run_id] = record
+    return out
+
+
+def discard_run(layout: StudyLayout, run_id: str) -> None:
+    """Remove a broken run's record, series and recording (worthless once corrupted), so that the
+    next run of the study redoes it."""
+    for path in (layout.record_path(run_id), layout.timeseries_path(run_id), layout.run_rrd_path(run_id)):
+        path.unlink(missing_ok=True)
+
+
+@dataclass
+class Verified:
+    """What :func:`verify` found: runs checked, broken runs (id, reason; their files removed so
+    the next run redoes them) and broken study files (path, reason; rebuilt by the next run)."""
+
+    checked: int = 0
+    broken: list[tuple[str, str]] = field(default_factory=list)
+    files: list[tuple[Path, str]] = field(default_factory=list)
+
+
+def verify(layout: StudyLayout) -> Verified:
+    """Check every stored file of a study, the archive included (call under the study lock).
+
+    A run whose record is unreadable or whose series is missing, resized or corrupted loses its
+    record and series (they are worthless, and without them the next ``run`` redoes it); a
+    corrupt runs.parquet, design.parquet or manifest is reported (the next run rewrites them).
+    """
+    out = Verified()
+    for base in (layout, layout.archive):
+        for sub, path in list(_run_files(base)):
+            if sub != "records":
+                continue
+            out.checked += 1
+            record = read_record(path)
+            if record is None or record.get("run_id") != path.stem:
+                reason = "its record is unreadable"
+            else:
+                reason = check_series(base.timeseries_path(path.stem), record) if record.get("status") == "ok" else None
+            if reason:
+                out.broken.append((path.stem, reason))
+                discard_run(base, path.stem)
+    for table in (layout.runs_parquet, layout.design_parquet):
+        if table.is_file():
+            try:
+                pq.read_table(table, page_checksum_verification=True)
+            except (OSError, pa.ArrowException) as err:
+                out.files.append((table, f"does not decode ({str(err).splitlines()[0][:120]})"))
+    if layout.manifest.is_file() and read_manifest(layout) is None:
+        out.files.append((layout.manifest, "is not readable JSON"))
     return out
 
 
@@ -316,7 +400,8 @@ def _typed(table: pd.DataFrame, keys: list[str], metric_names: list[str], has_ta
 
 
 def write_table(path: Path, table: pd.DataFrame) -> Path:
-    return atomic_write(path, lambda tmp: table.to_parquet(tmp, index=False), fsync=True)
+    """runs.parquet, design.parquet: with Parquet page checksums (CRC-32), checked by :func:`verify`."""
+    return atomic_write(path, lambda tmp: table.to_parquet(tmp, index=False, write_page_checksum=True), fsync=True)
 
 
 def read_table(path: Path, columns: list[str] | None = None) -> pd.DataFrame:
