@@ -330,7 +330,7 @@ def markdown(items: list[Statement], meta: Mapping[str, Any]) -> str:
         f"base ({meta.get('pressure_pu_bar', '?')} bar), flows in pu of its flow base. "
         f"{agree} of {len(items)} agree, {differ} differ, {len(items) - agree - differ} cannot be compared.",
         "",
-        "Regenerate: `python docs/make_thesis_comparison.py` (runs the four studies, a few minutes with the "
+        "Regenerate: `python docs/make_thesis_comparison.py` (runs the four studies: 16 runs, under a minute with the "
         "reference solver). `tests/integration/test_thesis_comparison.py` computes the same table from "
         "fast-solver runs and asserts the agreements.",
         "",
