@@ -746,10 +746,11 @@ def has_display(environ: Mapping[str, str] | None = None) -> bool:
     return bool(env.get("DISPLAY") or env.get("WAYLAND_DISPLAY"))
 
 
-def open_viewer(path: str | Path) -> str:
+def open_viewer(path: str | Path, wait_s: float = 1.0) -> str:
     """Open the Rerun viewer on ``path`` when a display exists; say how to open it otherwise.
 
-    The viewer is started detached; this returns at once.
+    The viewer is started detached; this returns once it has run for ``wait_s`` (so that it says
+    "opened" only when the viewer did start) or when it exited before that.
 
     Returns
     -------
@@ -760,6 +761,8 @@ def open_viewer(path: str | Path) -> str:
     ------
     FileNotFoundError
         If ``path`` does not exist.
+    ViewerError
+        If the viewer exited with an error within ``wait_s``.
     """
     path = Path(path)
     if not path.exists():
@@ -767,11 +770,26 @@ def open_viewer(path: str | Path) -> str:
     command = viewer_command(path)
     if not has_display():
         return f"No display found. Open the recording with:\n  {shlex.join(command)}"
-    subprocess.Popen(
-        command, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-        start_new_session=True,
-    )
-    return f"Opened the Rerun viewer: {shlex.join(command)}"
+    import tempfile
+
+    with tempfile.TemporaryFile() as err:
+        proc = subprocess.Popen(command, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=err,
+                                start_new_session=True)
+        try:
+            code = proc.wait(timeout=wait_s)
+        except subprocess.TimeoutExpired:       # still running: it started
+            return f"Opened the Rerun viewer: {shlex.join(command)}"
+        err.seek(0)
+        last = (err.read().decode(errors="replace").strip().splitlines() or [""])[-1][:200]
+    if code == 0:
+        return f"The Rerun viewer command finished at once (it may have handed the file to a running viewer): " \
+               f"{shlex.join(command)}"
+    raise ViewerError(f"the Rerun viewer exited at once with code {code}" + (f" ({last})" if last else "")
+                      + f"; open the recording by hand: {shlex.join(command)}")
+
+
+class ViewerError(OSError):
+    """The viewer did not start (it exited at once with an error): an environment problem."""
 
 
 def read_series(path: str | Path) -> dict[str, tuple[np.ndarray, np.ndarray]]:

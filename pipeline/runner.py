@@ -28,6 +28,7 @@ import pandas as pd
 
 from model import MODEL_VERSION
 from model.params import get_value
+from model.profiles import SteadySpeeds
 from model.simulate import OUTPUT_UNITS, Scenario, SolverOptions, simulate
 
 from . import store
@@ -39,6 +40,8 @@ __all__ = ["RunTask", "RunOutcome", "StudyOutcome", "BACKENDS", "Prestart", "pro
            "run_study", "write_study_overview", "RRD_PER_RUN_MAX", "STATUS_INVALID"]
 
 STATUS_INVALID = "invalid"
+STEADY_NO_RECORDING = ("no recordings: a steady study has no time axis; its characteristic (one row per speed, "
+                       "column engine_speed_rpm) is in timeseries/ and runs.parquet")
 RRD_PER_RUN_MAX = 50            # studies up to this size get one .rrd per run by default
 _KEEP_ON_FAILURE = ("solver_steps", "solver_nfev", "wall_time_s")   # facts about the attempt itself
 
@@ -382,6 +385,9 @@ def run_study(study: Study, layout: StudyLayout, *, jobs: int | None = None, for
     all_cases = study.run_cases()
     cases = unique_cases(all_cases)
     jobs = jobs if jobs is not None else study.jobs
+    steady_note = None
+    if recordings and isinstance(study.profile, SteadySpeeds):     # no time axis: nothing to record honestly
+        recordings, steady_note = False, STEADY_NO_RECORDING
     per_run = rrd_per_run if rrd_per_run is not None else study.rrd_per_run
     per_run = recordings and (per_run if per_run is not None else len(cases) <= RRD_PER_RUN_MAX)
     with store.study_lock(layout):
@@ -420,6 +426,8 @@ def run_study(study: Study, layout: StudyLayout, *, jobs: int | None = None, for
             outcome.interrupted = True
         finally:
             _finish(study, layout, cases, outcome, complete, manifest, t0)
+        if steady_note:
+            outcome.notes.append(steady_note)
         if complete and recordings:  # rebuilt every time: cheap (<= max_runs runs) and never stale
             outcome.notes.append(write_study_overview(study, layout, cases, outcome.table, overview))
     return outcome

@@ -389,16 +389,33 @@ def test_open_viewer_without_display_returns_command(tmp_path, monkeypatch):
     assert "No display" in message and str(path) in message
 
 
+class _Running:
+    """A stand-in viewer process that is still running when open_viewer stops waiting."""
+
+    def wait(self, timeout=None):
+        raise rec.subprocess.TimeoutExpired("rerun", timeout)
+
+
 def test_open_viewer_with_display_starts_detached(tmp_path, monkeypatch):
     path = write_run_recording(tmp_path / "r.rrd", run_id="r", label="base", timeseries=synthetic_timeseries("r"))
     started = []
     monkeypatch.setenv("DISPLAY", ":99")
-    monkeypatch.setattr(rec.subprocess, "Popen", lambda cmd, **kw: started.append((cmd, kw)))
+    monkeypatch.setattr(rec.subprocess, "Popen", lambda cmd, **kw: started.append((cmd, kw)) or _Running())
     assert open_viewer(path).startswith("Opened")
     ((cmd, kw),) = started
     assert cmd == viewer_command(path) and kw["start_new_session"] is True
     with pytest.raises(FileNotFoundError):
         open_viewer(tmp_path / "missing.rrd")
+
+
+def test_a_viewer_that_exits_at_once_is_not_reported_as_opened(tmp_path, monkeypatch):
+    """The 'viewer' is a Python child that prints an error and exits 3 (it ends itself)."""
+    path = write_run_recording(tmp_path / "r.rrd", run_id="r", label="base", timeseries=synthetic_timeseries("r"))
+    monkeypatch.setenv("DISPLAY", ":99")
+    monkeypatch.setattr(rec, "viewer_command", lambda p: [sys.executable, "-c",
+                                                          "import sys; sys.exit('no GPU adapter found')", str(p)])
+    with pytest.raises(rec.ViewerError, match=r"exited at once with code 1 \(no GPU adapter found\)"):
+        open_viewer(path, wait_s=30)
 
 
 # --------------------------------------------------------------------------------------------
