@@ -549,8 +549,14 @@ def _event_value(kind, body, t, y, seg, lower, upper, overlap, table, kc):
 
 
 @_jit
-def _active_events(mode, overlap, ev_kind, ev_body, ev_dir):
-    """The event functions of the current modes (solver._event_functions); returns their count."""
+def _active_events(mode, overlap, y, ev_kind, ev_body, ev_dir):
+    """The event functions of the current modes (solver._event_functions); returns their count.
+
+    The crack event is one-way, as in the reference: only the crossing back from the side the spool
+    is on (beyond the overlap, or on it and opening), since after a restart on its root the event
+    function is ~0 -- exactly 0 when the root lands on the overlap -- and a two-way event would
+    fire again at the same instant until the run ends 'chattering'.
+    """
     m = 0
     for body in range(2):
         if mode[body] == FREE:
@@ -562,7 +568,8 @@ def _active_events(mode, overlap, ev_kind, ev_body, ev_dir):
             ev_dir[m] = 1.0 if mode[body] == LOWER else -1.0
             m += 1
     if overlap > 0.0 and mode[0] == FREE:
-        ev_kind[m], ev_body[m], ev_dir[m] = 3, 0, 0.0
+        cracked = y[0] > overlap or (y[0] == overlap and y[1] > 0.0)
+        ev_kind[m], ev_body[m], ev_dir[m] = 3, 0, (-1.0 if cracked else 1.0)
         m += 1
     return m
 
@@ -778,7 +785,7 @@ def _build(kernels_digest: str):
                     if ctl[_H] <= 0.0:
                         ctl[_H] = _initial_step(t, y, f_cur, t_b, max_step, rtol, atol, seg, held, table, kc,
                                                 ctl, yw, wk[3])
-                    m_ev = _active_events(mode, overlap, ev_kind, ev_body, ev_dir)
+                    m_ev = _active_events(mode, overlap, y, ev_kind, ev_body, ev_dir)
                     for e in range(m_ev):
                         g_old[e] = _event_value(ev_kind[e], ev_body[e], t, y, seg, lower, upper, overlap,
                                                 table, kc)

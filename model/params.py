@@ -169,7 +169,7 @@ class Oil(_Checked):
 
     @property
     def density_kgm3(self) -> float:
-        """rho [kg/m3] at the oil temperature (model-spec §5's linear rho(T) when temperature_c is set)."""
+        """rho [kg/m3] at the oil temperature (the linear rho(T) above when temperature_c is set)."""
         if self.temperature_c is not None:
             return self.density_15c * (1.0 - 6.5e-4 * (self.temperature_c - 15.0))
         return self.density

@@ -315,7 +315,7 @@ def _at_event(system: PumpSystem, modes: _Modes, speed_rpm: float, y: np.ndarray
         elif g.kind == "release":
             released.append(g.body)
     for g in fired:
-        if g.kind == "crack":
+        if g.kind == "crack":   # the side the spool is on now (model/fast.py reads it from the state)
             modes.cracked = g.direction > 0.0
             events.append((t, "spool cracks open" if modes.cracked else "spool closes"))
     for body in released:

@@ -7,7 +7,8 @@ Writes ``tests/data/fast_reference.npz``.  Run from the repository root::
 Finished runs are kept one file each under ``--parts`` (default: the temp folder), so an
 interrupted generation resumes where it stopped.
 
-**Cases** (202 runs): the reference pump (``configs/pumps/reference.yaml``) and a 100-point Latin
+**Cases** (202 runs): the fixture's pump (``tests/data/fixture_pump.yaml``: the reference set of
+model 1.1.0 with the thesis' Poiseuille window law, pinned; see ``PUMP_FILE``) and a 100-point Latin
 hypercube around it (``scipy.stats.qmc.LatinHypercube(d=8, seed=SEED)``, no scrambling options
 beyond scipy's defaults), each on two profiles: the dyno-like cycle
 (``configs/profiles/dyno_like_speed.csv``, 600 knots, reconstructed, not measured) and the thesis
@@ -75,7 +76,19 @@ from model.solver import SolverOptions  # noqa: E402
 from model.system import PumpSystem  # noqa: E402
 
 OUT = REPO / "tests" / "data" / "fast_reference.npz"
-PUMP_FILE = REPO / "configs" / "pumps" / "reference.yaml"
+# the pump the committed fixture was made with (the reference set of model 1.1.0, Poiseuille window
+# law), pinned so that the fixture does not follow the shipped reference.yaml; to make a fixture for
+# the shipped set, point this at configs/pumps/reference.yaml and regenerate (1.5-2 h)
+PUMP_FILE = REPO / "tests" / "data" / "fixture_pump.yaml"
+# model versions whose physics for PUMP_FILE is that of the committed fixture (made with 1.1.0):
+# 1.2.0 changed the default window law (the fixture's pump names its own), added output columns,
+# metrics and geometry.max_speed_rpm, and releases a held body only once its force exceeds 1e-12
+# stroke of spring force (the fixture's pumps never sit at zero force).  The physics fingerprint
+# and the live recomputation in test_fast_accuracy.py check the claim.
+PHYSICS_COMPATIBLE_VERSIONS = ("1.1.0", MODEL_VERSION)
+# pump-file keys added after the fixture was made, left out of its hash (none enters a transient
+# run: geometry.max_speed_rpm only bounds model.steady.characteristic and the run's message)
+KEYS_ADDED_SINCE = ("geometry.max_speed_rpm",)
 DYNO_FILE = REPO / "configs" / "profiles" / "dyno_like_speed.csv"
 
 SEED = 20240605
@@ -146,7 +159,12 @@ def pu_series(pump: Pump, frame) -> np.ndarray:
 
 # -- provenance --------------------------------------------------------------------------------
 def pump_hash(pump: Pump) -> str:
-    return hashlib.sha256(json.dumps(to_dict(pump), sort_keys=True, default=str).encode()).hexdigest()
+    """sha256 of the pump's parameters (without KEYS_ADDED_SINCE, so that it is the fixture's hash)."""
+    data = to_dict(pump)
+    for key in KEYS_ADDED_SINCE:
+        section, name = key.split(".")
+        data[section].pop(name, None)
+    return hashlib.sha256(json.dumps(data, sort_keys=True, default=str).encode()).hexdigest()
 
 
 def profiles_hash() -> str:

@@ -3,7 +3,9 @@
 Where the expected values come from: ``tests/data/fast_reference.npz``, written by
 ``tests/data/make_fast_reference.py`` (its docstring says exactly how): the reference solver
 (scipy Radau, plain-Python right-hand side, rtol 1e-9, atol 1e-12 strokes) through
-``model.simulate.simulate`` for the reference pump and a 100-point Latin hypercube around it
+``model.simulate.simulate`` for the fixture's pump (``tests/data/fixture_pump.yaml``: the
+reference set of model 1.1.0, Poiseuille window law, pinned so that the fixture keeps testing the
+fast solver on the pump it was made with) and a 100-point Latin hypercube around it
 (springs, areas, diameters x0.5..1.5; damping x0.15..1.5 so that about a fifth of the runs develop
 the 200-250 Hz limit cycle of model-spec §3), each on the dyno-like cycle and on the thesis ramp
 700 -> 4000 rpm in 600 s: 202 runs.  Three runs are recomputed live on a 60 s excerpt, so the
@@ -101,7 +103,11 @@ def test_fixture_matches_this_model():
     """A fixture made for another model/pump/profile is stale: regenerate, do not loosen tolerances."""
     fx = fixture()
     hint = "fixture is stale: python tests/data/make_fast_reference.py --jobs 2"
-    assert str(fx["model_version"]) == MODEL_VERSION, hint
+    # made with model 1.1.0 on its own pinned pump (tests/data/fixture_pump.yaml); a later version
+    # counts only if the generator lists it as keeping that pump's physics -- which the fingerprint
+    # below and the live runs check
+    assert MODEL_VERSION in gen.PHYSICS_COMPATIBLE_VERSIONS, hint
+    assert str(fx["model_version"]) in gen.PHYSICS_COMPATIBLE_VERSIONS, hint
     assert str(fx["pump_hash"]) == gen.pump_hash(gen.reference_pump()), hint
     assert str(fx["profiles_hash"]) == gen.profiles_hash(), hint
     assert tuple(fx["factors"]) == gen.FACTORS, hint

@@ -1,9 +1,18 @@
-"""The reference pump (model-spec §4) end to end with the reference solver.
+"""The reference pump (configs/pumps/reference.yaml) end to end with the reference solver.
 
-Expected values: the independent static-equilibrium solver (model.steady), the spec §4 landmarks
-(cracking near 1800 rpm, plateau 3.1 bar, e(4000 rpm) ~ 0.47 e_max, 290 W vs 615 W at 4000 rpm),
-and the spec §3 fact that the thesis' own damping formula gives a limit cycle.
+Expected values: the static-equilibrium solver (model.steady) for the quasi-static tracking; for
+the landmarks (cracking and onset speed, plateau, e, P_g and drive power at 4000 rpm) an
+independent static solution written apart from model/steady.py (tests/integration/
+independent_static.py: one three-residual system solved by MINPACK's hybrid method, on the
+vectorised sub-models), so that the checks follow whatever parameters the reference set is
+calibrated to; and the spec §3 fact that the thesis' own damping formula gives a limit cycle.
+
+Tolerances of the landmarks: the cracking speed is exact to 1e-6 (the spool is held until it
+cracks, so the ramp's state there is static); the rest carry the 5.5 rpm/s ramp's quasi-static lag,
+bounded by the tracking test below (0.5 % pu): onset within 0.5 %, plateau within 0.2 %, the
+4000 rpm end within 0.5 % pu / 0.5 %.
 """
+import independent_static
 import numpy as np
 import pytest
 
@@ -36,16 +45,27 @@ def test_thesis_ramp_tracks_static_equilibrium(thesis_ramp, reference_system):
 def test_thesis_ramp_landmarks(thesis_ramp, reference_pump):
     m, ts = thesis_ramp.metrics, thesis_ramp.timeseries
     assert thesis_ramp.success and thesis_ramp.status == "ok"
-    assert m["cracking_speed_rpm"] == pytest.approx(1800, rel=0.03)          # spec §4 / Fig 3.2
-    assert m["regulated_pressure_pa"] == pytest.approx(3.1e5, rel=0.03)      # plateau 3.1 bar
+    crack = independent_static.cracking_speed(reference_pump)
+    assert m["cracking_speed_rpm"] == pytest.approx(crack, rel=1e-6)
+    onset = independent_static.onset_speed(reference_pump, crack * (1 + 1e-9), 4000.0)
+    assert m["onset_speed_rpm"] == pytest.approx(onset, rel=5e-3)
+    # plateau: the mean P_g while regulating, against the static P_g at the same speeds (every 10 s)
+    reg = ts[ts.ring_position_m > 0]
+    sample = reg.iloc[::100]
+    static_pg = [independent_static.solve(reference_pump, n).gallery_pressure for n in sample.engine_speed_rpm]
+    assert sample.gallery_pressure_pa.mean() == pytest.approx(np.mean(static_pg), rel=2e-3)
+    assert m["regulated_pressure_pa"] == pytest.approx(reg.gallery_pressure_pa.mean(), rel=1e-12)
     end = ts.iloc[-1]
     assert end.engine_speed_rpm == 4000
-    assert end.eccentricity_pu == pytest.approx(0.47, abs=0.01)             # e n ~ const (spec §3)
+    at_4000 = independent_static.solve(reference_pump, 4000.0)
+    assert end.eccentricity_pu == pytest.approx(at_4000.e_pu, abs=5e-3)
+    assert end.gallery_pressure_pa == pytest.approx(at_4000.gallery_pressure, rel=5e-3)
     assert m["min_eccentricity_pu"] == pytest.approx(end.eccentricity_pu, abs=1e-6)
-    assert end.drive_power_w == pytest.approx(290, rel=0.03)                 # spec §4
-    fixed = end.outlet_pressure_pa * PumpSystem(reference_pump).displacement(
-        reference_pump.geometry.max_eccentricity) * 4000 / 60
-    assert fixed == pytest.approx(615, rel=0.03)
+    assert end.drive_power_w == pytest.approx(at_4000.drive_power, rel=5e-3)
+    d_max = PumpSystem(reference_pump).displacement(reference_pump.geometry.max_eccentricity)
+    fixed = end.outlet_pressure_pa * d_max * 4000 / 60          # fixed pump + relief valve (Fig 1.5)
+    assert fixed == pytest.approx(at_4000.outlet_pressure * d_max * 4000 / 60, rel=5e-3)
+    assert end.drive_power_w < 0.8 * fixed
     assert m["energy_saved_j"] > 0.2 * m["fixed_pump_energy_j"]
     assert m["oscillating"] is False and m["ripple_pa"] < 0.01 * reference_pump.per_unit.pressure
 
@@ -58,13 +78,18 @@ def test_output_columns_and_units(thesis_ramp):
 
 
 def test_thesis_damping_formula_oscillates(reference_pump):
-    """Spec §3: b_s ~ 0.24 and b_r ~ 0.9 N s/m (eq 2.14) give a limit cycle hitting the stops."""
+    """Spec §3: b_s ~ 0.24 and b_r ~ 0.9 N s/m (eq 2.14) give a limit cycle hitting the stops (the
+    linearised loop is unstable there, model.stability; the calibrated set's spool closes on its
+    lower stop every cycle, the set of model 1.1.0 hit the upper ones)."""
     pump = with_overrides(reference_pump, {"spool.damping": None, "ring.damping": None})
     result = simulate(pump, Scenario(steps([0.0], [2500.0], 0.3), output_rate_hz=1000.0))
     assert result.success
     assert result.metrics["oscillating"] is True
     assert result.metrics["ripple_pa"] > 1e5                                # several bar of swing
-    hits = [n for _, n in result.events if "hits upper stop" in n]
+    from model.stability import is_stable
+
+    assert not is_stable(PumpSystem(pump), 2500.0)
+    hits = [n for _, n in result.events if "hits" in n and "stop" in n]
     assert len(hits) > 20
     # the saturated integrators hold the parts inside their strokes throughout
     ts = result.timeseries
@@ -75,7 +100,8 @@ def test_reference_damping_does_not_oscillate_after_a_speed_step(reference_pump)
     result = simulate(reference_pump, Scenario(steps([0.0, 2.0], [2000.0, 3000.0], 6.0), output_rate_hz=100.0))
     assert result.metrics["oscillating"] is False
     assert result.metrics["overshoot_pa"] > 0            # the instantaneous speed jump lifts P_g first
-    assert result.timeseries.gallery_pressure_pa.iloc[-1] == pytest.approx(3.1e5, rel=0.01)
+    settled = independent_static.solve(reference_pump, 3000.0).gallery_pressure
+    assert result.timeseries.gallery_pressure_pa.iloc[-1] == pytest.approx(settled, rel=1e-3)
 
 
 DYNO_EXCERPT_S = 120
@@ -104,5 +130,7 @@ def test_control_flow_switch_reproduces_thesis(reference_pump):
     a = characteristic(PumpSystem(reference_pump), [3000.0])
     b = characteristic(PumpSystem(thesis), [3000.0])
     np.testing.assert_allclose(b.engine_flow_m3s, b.pump_flow_m3s)
-    assert a.control_flow_m3s.iloc[0] / a.pump_flow_m3s.iloc[0] == pytest.approx(0.015, abs=0.005)
+    share = a.control_flow_m3s.iloc[0] / a.pump_flow_m3s.iloc[0]          # a few per cent of the pump flow
+    static = independent_static.solve(reference_pump, 3000.0)
+    assert share == pytest.approx(static.control_flow / static.pump_flow, rel=1e-6) and 0.005 < share < 0.1
     assert b.gallery_pressure_pa.iloc[0] > a.gallery_pressure_pa.iloc[0]

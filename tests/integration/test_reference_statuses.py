@@ -40,9 +40,11 @@ def _assert_failed_rows(table, folder, status, message):
 
 
 def test_reference_chattering_is_a_row_with_its_message(in_tmp):
-    """The solver's cap on stop events (``max_events``), set to 1: the short ramp's crack and
-    onset are two events, so every run ends 'chattering' at the second."""
-    done, table, folder = _run(in_tmp, solver="reference", solver_options={"max_events": 1})
+    """The solver's cap on stop events (``max_events``), set to its least, 1: a ramp from rest to
+    4000 rpm cracks the valve and starts regulation in every run (two events), so every run ends
+    'chattering' at the second."""
+    scenario = {"profile": {"kind": "ramp", "start_rpm": 0, "end_rpm": 4000, "duration_s": 10}, "output_rate_hz": 10}
+    done, table, folder = _run(in_tmp, solver="reference", solver_options={"max_events": 1}, scenario=scenario)
     assert done.exit_code == 1, done.output
     assert "3 failed" in done.output and "[chattering]" in done.output
     _assert_failed_rows(table, folder, "chattering", "too many stop events near t=")

@@ -92,8 +92,10 @@ def test_compiled_operating_points_match_vectorised(reference_system):
     speed = rng.uniform(0.0, 4000.0, n)
     got = fast.operating_points(reference_system, speed, states)
     want = reference_system.operating_point(speed, states[:, 0], states[:, 2])
-    for name in want.__dataclass_fields__:
-        np.testing.assert_allclose(getattr(got, name), getattr(want, name), rtol=1e-12, atol=1e-18, err_msg=name)
+    for name in want.__dataclass_fields__:   # pressures: 1e-9 Pa absolute (a restrictor drop of 1e-6 Pa
+        # differs by ~1e-15 Pa between the two orders of evaluation)
+        atol = 1e-9 if name.endswith("_pa") else 1e-18
+        np.testing.assert_allclose(getattr(got, name), getattr(want, name), rtol=1e-12, atol=atol, err_msg=name)
 
 
 def test_operating_points_of_unreached_states_are_nan(reference_system):
@@ -280,11 +282,11 @@ def test_a_second_process_loads_the_compiled_code_from_the_cache(reference_syste
 def test_overlap_crack_events_are_located_on_the_overlap(reference_pump):
     """With an overlap the spool's crossing of it is an event too ('cracks open' / 'closes').
 
-    (The reference solver restarts on this event with the event function exactly zero and
-    re-detects it at the same instant until it reports chattering, so the check here is the
-    definition: the logged state sits on the overlap, moving the logged way.)
+    The check here is the definition: the logged state sits on the overlap, moving the logged way
+    (the reference solver logs the same events: tests/unit/test_stop_edge_cases.py).
     """
-    pump = with_overrides(reference_pump, {"spool.overlap": 2e-4, "spool.precompression": 8.275e-3})
+    pump = with_overrides(reference_pump, {"spool.overlap": 2e-4,
+                                           "spool.precompression": reference_pump.spool.precompression - 2e-4})
     system = PumpSystem(pump)
     traj = fast.integrate_fast(system, JUMPS, 100.0)
     assert traj.status == STATUS_OK

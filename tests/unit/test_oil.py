@@ -39,7 +39,7 @@ def test_viscosity_and_temperature_together_is_an_error(reference_pump):
 
 def test_density_next_to_a_temperature_is_refused(reference_pump, walther_pump):
     """With temperature_c set, a bare ``density`` was used uncorrected (797.5 kg/m3 at 20 C, say);
-    now it is refused, and the 15 C density is corrected by rho_15 (1 - 6.5e-4 (T - 15)) (spec §5)."""
+    now it is refused, and the 15 C density is corrected by rho_15 (1 - 6.5e-4 (T - 15)) (docs/model.md)."""
     with pytest.raises(ParameterError, match=r"oil.density: got 797.5 together with oil.temperature_c; "
                                              r"allowed: oil.density_15c"):
         with_overrides(reference_pump, {"oil.temperature_c": 20.0, "oil.kinematic_viscosity": None})

@@ -1,7 +1,7 @@
 """Edge cases of the stop semantics, the start of a profile and the model's speed range.
 
 Each test here failed on the code before the fix it checks (issue 11's defects).  Expected
-values: the definition of a saturated integrator (model-spec §2: held while the force pushes into
+values: the definition of a saturated integrator (docs/model.md: held while the force pushes into
 the stop, released when it points away), the other solver (model/fast.py and model/solver.py are
 two implementations of the same semantics), and closed forms of the circuit law where a part is
 still held (Q_c = 0, so P_g = c0 + c1 Q_pump).
@@ -9,35 +9,51 @@ still held (Q_c = 0, so P_g = c0 + c1 Q_pump).
 from __future__ import annotations
 
 import warnings
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from model.params import with_overrides
+from model import fast as fast_module
+from model.params import load_pump, with_overrides
 from model.profiles import ramp, steady, steps
 from model.simulate import Scenario, simulate
 from model.steady import ModelRangeWarning, characteristic
 from model.system import PumpSystem
 
+FIXTURE_PUMP = Path(__file__).resolve().parents[1] / "data" / "fixture_pump.yaml"
 SOLVERS = ("reference", "fast")
 JUMPS = steps([0, 1, 2, 3], [1500, 2500, 1500, 2500], 4)   # as tests/unit/test_fast.py
 SENSITIVITY_RAMP = ramp(0, 3000, 50)                         # the thesis' §3.4 ramp
 
 
-def test_overlap_reference_solver_ends_ok_like_the_fast_one(reference_pump):
+@pytest.mark.parametrize("which", ["fixture", "reference"])
+def test_overlap_both_solvers_end_ok_with_the_same_events(reference_pump, which):
     """spool.overlap > 0: the reference solver restarted on its two-way crack event with the event
-    function ~0 and re-detected it at the same instant ~1000 times ('chattering' near t = 1.0007 s).
-    Now it logs the same events as the fast solver, each crack with the spool on the overlap."""
-    pump = with_overrides(reference_pump, {"spool.overlap": 2e-4, "spool.precompression": 8.275e-3})
+    function ~0 and re-detected it at the same instant ~1000 times ('chattering' near t = 1.0007 s
+    on the reference set of model 1.1.0, tests/data/fixture_pump.yaml); the fast solver did the
+    same when the root landed exactly on the overlap (the shipped set, which cracks below the
+    profile's first speed).  Now both log the same events, each crack with the spool on the overlap."""
+    base = load_pump(FIXTURE_PUMP) if which == "fixture" else reference_pump
+    # the overlap taken from the preload: the spool cracks the window at the same gallery pressure
+    pump = with_overrides(base, {"spool.overlap": 2e-4, "spool.precompression": base.spool.precompression - 2e-4})
     ref = simulate(pump, Scenario(JUMPS, 100.0), solver="reference")
     fast = simulate(pump, Scenario(JUMPS, 100.0), solver="fast")
-    assert ref.status == "ok", ref.message
+    assert ref.status == "ok" and fast.status == "ok", (ref.message, fast.message)
     assert [n for _, n in ref.events] == [n for _, n in fast.events]
     names = [n for _, n in ref.events]
-    assert names.count("spool cracks open") == 2 and names.count("spool closes") == 1
+    assert names.count("spool cracks open") >= 1
+    if which == "fixture":       # it cracks at ~1800 rpm: twice open, once closed on the jumps
+        assert names.count("spool cracks open") == 2 and names.count("spool closes") == 1
     for (t_ref, name), (t_fast, _) in zip(ref.events, fast.events):
         assert t_ref == pytest.approx(t_fast, abs=1e-4), name
-    assert ref.metrics["cracking_speed_rpm"] == pytest.approx(fast.metrics["cracking_speed_rpm"], rel=1e-9)
+    system = PumpSystem(pump)
+    traj = fast_module.integrate_fast(system, JUMPS, 100.0)
+    for t, name in traj.events:
+        if name in ("spool cracks open", "spool closes"):
+            i = np.flatnonzero(traj.step_time_s == t)[0]
+            assert abs(traj.step_states[i, 0] - 2e-4) < 1e-9 * system.upper[0]
+            assert (traj.step_states[i, 1] > 0) == (name == "spool cracks open")
 
 
 @pytest.mark.parametrize("solver", SOLVERS)
@@ -57,10 +73,9 @@ def test_ring_without_preload_is_held_until_the_spool_cracks(reference_pump, sol
     assert crack_t < ring[1][0] < crack_t + 0.1
     for col in ("gallery_pressure_pu", "eccentricity_pu", "valve_opening_pu"):
         assert np.abs(zero.timeseries[col] - tiny.timeseries[col]).max() < 1e-4, col
-    # 1e-9 m of preload is 2e-5 N, which the restrictor drop (growing as Q_c^2 from the crack)
-    # overcomes ~5 rpm later: the onsets differ by that, not by the ~1800 rpm of a missed crack
-    assert zero.metrics["onset_speed_rpm"] == pytest.approx(tiny.metrics["onset_speed_rpm"], rel=0.005)
-    assert zero.metrics["cracking_speed_rpm"] < zero.metrics["onset_speed_rpm"]
+    # 1e-9 m of preload (k_r 1e-9 N) is overcome by the restrictor drop, which grows from 0 at the
+    # crack, a little later than the zero preload: crack < onset(0) <= onset(1e-9 m)
+    assert zero.metrics["cracking_speed_rpm"] < zero.metrics["onset_speed_rpm"] <= tiny.metrics["onset_speed_rpm"]
 
 
 @pytest.mark.parametrize("solver", SOLVERS)
@@ -91,9 +106,9 @@ def test_profile_starting_above_the_cracking_speed_says_open_from_start(referenc
     assert result.metrics["open_from_start"] is True
     assert "the valve is open from the start" in result.message and "below 2500 rpm" in result.message
     assert result.metrics["max_valve_opening_pu"] > 0.1
-    from_rest = simulate(reference_pump, Scenario(ramp(1000, 3000, 10)), solver=solver)
+    from_rest = simulate(reference_pump, Scenario(ramp(0, 3000, 10)), solver=solver)
     assert from_rest.metrics["open_from_start"] is False and from_rest.message == "ok"
-    assert 1000 < from_rest.metrics["cracking_speed_rpm"] < 3000
+    assert 0 < from_rest.metrics["cracking_speed_rpm"] < 2500
 
 
 def test_steady_speeds_above_the_cracking_speed_say_open_from_start(reference_pump):

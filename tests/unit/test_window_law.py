@@ -3,22 +3,26 @@
 No flow driven by a pressure drop dP can pass a window faster on average than the loss-free jet,
 v_B = sqrt(2 dP / rho) (Bernoulli).  Expected values: that bound; the bound the combined law has
 by construction (its orifice term alone gives dP >= rho v^2 / (2 C_d^2), so v / v_B <= C_d); and
-the hand calculation of issue 11 for the thesis' Poiseuille law on the reference pump at 3000 rpm
-(0.70 L/min through the window at a 2.68 bar drop: ~48 m/s against a limit of ~26 m/s).
+the hand calculation of issue 11 for the thesis' Poiseuille law on the reference set of model
+1.1.0 (``tests/data/fixture_pump.yaml``) at 3000 rpm (0.70 L/min through the window at a 2.68 bar
+drop: ~48 m/s against a limit of ~26 m/s).
 """
 from __future__ import annotations
+
+from pathlib import Path
 
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
 from model import valve
-from model.params import get_value, with_overrides
+from model.params import get_value, load_pump, with_overrides
 from model.profiles import ramp
 from model.simulate import OUTPUT_UNITS, Scenario, simulate
 from model.steady import characteristic
 from model.system import PumpSystem, output_frame
 
+FIXTURE_PUMP = Path(__file__).resolve().parents[1] / "data" / "fixture_pump.yaml"
 SPEEDS = np.arange(0.0, 6001.0, 250.0)       # up to geometry.max_speed_rpm
 # the control side: everything between the gallery pressure and the ring, +-50 %
 CONTROL_FACTORS = ("spool.spring_rate", "spool.precompression", "spool.diameter", "valve.hole_diameter",
@@ -56,9 +60,10 @@ def test_window_velocity_columns_by_hand(reference_system):
     assert OUTPUT_UNITS["valve_window_velocity_ms"] == "m/s" and OUTPUT_UNITS["valve_window_bernoulli_ratio"] == "1"
 
 
-def test_poiseuille_law_exceeds_the_bernoulli_limit_as_issue_11_found(reference_pump):
+def test_poiseuille_law_exceeds_the_bernoulli_limit_as_issue_11_found():
     """Thesis mode at 3000 rpm: ~0.70 L/min, ~2.68 bar, ~48 m/s against ~26 m/s: the column flags it."""
-    thesis = with_overrides(reference_pump, {"valve.flow_law": "poiseuille"})
+    thesis = load_pump(FIXTURE_PUMP)
+    assert thesis.valve.flow_law == "poiseuille"
     row = characteristic(PumpSystem(thesis), [3000.0]).iloc[0]
     assert row.control_flow_m3s * 6e4 == pytest.approx(0.70, abs=0.01)
     assert row.spring_chamber_pressure_pa / 1e5 == pytest.approx(2.68, abs=0.01)
