@@ -127,18 +127,22 @@ def _sobol_chunk(part, a, b, ab, ba, draw, z, out) -> None:
     flat = np.ptp(np.concatenate([ra, rb], axis=0), axis=(0, 1)) == 0.0
     k = len(ab)
     rab = [x[:, part][draw] for x in ab]
+    degenerate = np.isnan(rvar)                    # a resample without variance counts as 0, as in SALib
+
+    def spread(boot):
+        return z * np.std(np.where(degenerate, 0.0, boot), axis=0, ddof=1)
+
     for j in range(k):
         abj = ab[j][:, part]
         for name, fn in (("S1", _first), ("ST", _total)):
             out[name][0][j, part] = fn(a, abj, b, var)
-            spread = z * np.std(fn(ra, rab[j], rb, rvar), axis=0, ddof=1)
-            out[name][1][j, part] = np.where(flat, 0.0, spread)
+            out[name][1][j, part] = np.where(flat, 0.0, spread(fn(ra, rab[j], rb, rvar)))
     if "S2" in out:
         for j in range(k):
             rbaj = ba[j][:, part][draw]
             for m in range(j + 1, k):
                 out["S2"][0][j, m, part] = _second(a, ab[j][:, part], ab[m][:, part], ba[j][:, part], b, var)
-                out["S2"][1][j, m, part] = z * np.std(_second(ra, rab[j], rab[m], rbaj, rb, rvar), axis=0, ddof=1)
+                out["S2"][1][j, m, part] = spread(_second(ra, rab[j], rab[m], rbaj, rb, rvar))
 
 
 # --------------------------------------------------------------------------------- Morris

@@ -440,7 +440,7 @@ def _widths(method: Method, frame: pd.DataFrame) -> pd.DataFrame:
     if method.name == "morris":
         scale = rep.groupby("metric")["value"].transform(lambda v: np.abs(v).max())
         rep["width"] = rep["width"] / scale.where(scale > 0)
-    return rep
+    return rep[rep["width"].notna()]
 
 
 def _verdict(inputs: _Inputs, method: Method, frame: pd.DataFrame, size: int, per: int,

@@ -9,6 +9,7 @@ implementation of the same estimators); the design's own run ids for reuse.
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -17,10 +18,21 @@ from SALib.analyze import morris as salib_morris
 from SALib.analyze import sobol as salib_sobol
 from typer.testing import CliRunner
 
+from model.params import get_value, load_pump
 from pipeline.cli import app
 
+CONFIGS = Path(__file__).resolve().parents[2] / "configs"
+
 runner = CliRunner()
-FACTORS = {"spool.spring_rate": {"range": [3400.0, 4600.0]}, "ring.spring_rate": {"range": [1.6e4, 2.4e4]}}
+
+
+def _around(scales: dict[str, tuple[float, float]]) -> dict[str, dict]:
+    """Range factors as multiples of the reference pump's values."""
+    pump = load_pump(CONFIGS / "pumps" / "reference.yaml")
+    return {key: {"range": [lo * get_value(pump, key), hi * get_value(pump, key)]} for key, (lo, hi) in scales.items()}
+
+
+FACTORS = _around({"spool.spring_rate": (0.85, 1.15), "ring.spring_rate": (0.8, 1.2)})
 
 
 @pytest.fixture
@@ -141,8 +153,9 @@ def test_a_study_with_a_failed_run_is_refused_naming_it(in_tmp):
 
 
 def test_an_undefined_metric_is_not_analysable_unless_dropped(in_tmp):
-    # high spool preloads do not crack below 3000 rpm: cracking_speed_rpm is undefined there
-    factors = {"spool.precompression": {"range": [7.0e-3, 20.0e-3]}, "ring.spring_rate": {"range": [1.6e4, 2.4e4]}}
+    # a spool preload x3 does not crack below the ramp's 3000 rpm (x0.8 is open at its 1000 rpm start):
+    # cracking_speed_rpm is undefined there
+    factors = {**_around({"spool.precompression": (0.8, 3.0)}), **_around({"ring.spring_rate": (0.8, 1.2)})}
     _, folder = _run(in_tmp, "lhs", factors=factors, design={"name": "latin_hypercube", "samples": 24})
     runs = pd.read_parquet(folder / "runs.parquet")
     n_undefined = int(runs["cracking_speed_rpm"].isna().sum())

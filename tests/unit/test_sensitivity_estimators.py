@@ -137,3 +137,17 @@ def test_factorial_anova_shares_match_the_closed_form_and_add_up_to_one():
     np.testing.assert_allclose(out["interaction"][0, 1, 0], ss[2] / ss.sum(), rtol=1e-12)
     assert abs(out["higher"][0]) < 1e-12
     np.testing.assert_allclose(out["effect"][0][:, 0], [-2.0, 0.0, 2.0], atol=1e-12)
+
+
+def test_resamples_without_variance_count_as_zero_as_in_salib():
+    # a rare 0/1 outcome (two events in A and B): 8 of the 100 resamples of 16 base samples see none
+    x = sobol_sample.sample(ISHIGAMI, 16, calc_second_order=True, seed=2)
+    y = (x[:, 0] > 2.7).astype(float)
+    a, b = y[0::8], y[7::8]
+    draw = np.random.default_rng(4).integers(16, size=(16, 100))
+    assert (np.concatenate([a[draw], b[draw]]).var(axis=0) == 0).sum() > 0
+    ours = est.sobol(y, 3, second_order=True, resamples=100, seed=4)
+    ref = salib_sobol.analyze(ISHIGAMI, y, calc_second_order=True, num_resamples=100, seed=4)
+    for name in ("S1", "ST"):
+        np.testing.assert_allclose(ours[name].conf[:, 0], ref[name + "_conf"], atol=1e-10)
+        assert np.isfinite(ours[name].conf).all()
