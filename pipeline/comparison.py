@@ -69,7 +69,7 @@ class ShippedRun:
         if level == 1.0 or not varied:
             rows = t[t["label"] == "base"]
         else:
-            rows = t[(t["varied"] == varied) & np.isclose(t["level"].astype(float), level)]
+            rows = t[(t["varied"] == varied) & np.isclose(t["level_scale"].astype(float), level)]
         if len(rows) != 1:
             raise KeyError(f"{self.name}: no single run {varied} x{level}")
         return rows.iloc[0]

@@ -96,16 +96,18 @@ class Design:
 def _one_at_a_time(factors: list[Factor], options: dict, seed: int) -> list[Case]:
     """Base run plus each factor at each of its levels, the others at base (thesis §3.4)."""
     base = {f.key: f.base for f in factors}
-    cases = [Case(0, "base", dict(base), {"varied": "", "level": 1.0}, 0.5)]
+    # tags: the varied factor, its level as a multiplier of the base (scale factors; NaN for
+    # values) and as an absolute value (NaN for the base run, which varies nothing)
+    cases = [Case(0, "base", dict(base), {"varied": "", "level_scale": 1.0, "level_value": math.nan}, 0.5)]
     for f in factors:
         ordered = sorted(range(len(f.levels)), key=lambda i: f.levels[i])
         for rank, i in enumerate(ordered):
             if f.levels[i] == f.base:
                 continue  # the base level is the base run
-            level = f.scales[i] if f.scales is not None else f.levels[i]
+            scale = float(f.scales[i]) if f.scales is not None else math.nan
             colour = rank / (len(ordered) - 1) if len(ordered) > 1 else 0.5
             cases.append(Case(len(cases), f.level_label(i), {**base, f.key: f.levels[i]},
-                              {"varied": f.key, "level": float(level)}, colour))
+                              {"varied": f.key, "level_scale": scale, "level_value": float(f.levels[i])}, colour))
     return cases
 
 

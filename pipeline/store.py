@@ -366,7 +366,8 @@ def runs_table(run_cases, records: Mapping[str, Mapping[str, Any]], base_values:
         row: dict[str, Any] = {"run_id": rc.run_id, "case_index": rc.case.index, "label": rc.case.label}
         if has_tags:
             row["varied"] = rc.case.tags.get("varied")
-            row["level"] = rc.case.tags.get("level")
+            row["level_scale"] = rc.case.tags.get("level_scale")      # multiplier of the base (scale factors)
+            row["level_value"] = rc.case.tags.get("level_value")      # absolute value of the varied factor
         for k in keys:
             row[k] = rc.case.values.get(k, base_values.get(k, math.nan))
         row["status"] = record["status"]
@@ -375,7 +376,7 @@ def runs_table(run_cases, records: Mapping[str, Mapping[str, Any]], base_values:
         for m in metric_names:
             row[m] = metrics.get(m)
         rows.append(row)
-    columns = ["run_id", "case_index", "label"] + (["varied", "level"] if has_tags else []) + keys + \
+    columns = ["run_id", "case_index", "label"] + (["varied", "level_scale", "level_value"] if has_tags else []) + keys + \
         ["status", "message"] + metric_names
     table = pd.DataFrame(rows, columns=columns)
     return _typed(table, keys, metric_names, has_tags)
@@ -386,7 +387,7 @@ def _typed(table: pd.DataFrame, keys: list[str], metric_names: list[str], has_ta
     for col in ["run_id", "label", "status", "message"] + (["varied"] if has_tags else []):
         out[col] = out[col].astype("string")
     out["case_index"] = out["case_index"].astype("int64")
-    for col in keys + (["level"] if has_tags else []):
+    for col in keys + (["level_scale", "level_value"] if has_tags else []):
         out[col] = out[col].astype("float64")
     for col in metric_names:
         if col in _BOOL_METRICS:

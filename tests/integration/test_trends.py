@@ -60,7 +60,7 @@ def row(table, varied, level):
     """The run of ``varied`` at ``level`` x base; level 1 is the shared base run."""
     if level == 1:
         return table[table["varied"] == ""].iloc[0]
-    match = table[(table["varied"] == varied) & (table["level"] == level)]
+    match = table[(table["varied"] == varied) & (table["level_scale"] == level)]
     assert len(match) == 1
     return match.iloc[0]
 

@@ -168,3 +168,29 @@ def test_resolve_cases_hashes_the_resolved_pump_and_flags_invalid_combinations(d
     assert len({rc.run_id for rc in resolved}) == len(resolved)
     again = resolve_cases(cases("latin_hypercube", factors, seed=5, samples=40), pump, CONTEXT)
     assert [rc.run_id for rc in again] == [rc.run_id for rc in resolved]
+
+
+def test_one_at_a_time_tags_split_multipliers_from_values():
+    """A scale factor's level is a multiplier and an absolute value; a values factor's only a value."""
+    scaled = Factor("spool.spring_rate", 4000.0, levels=(2000.0, 4000.0, 8000.0), scales=(0.5, 1.0, 2.0))
+    valued = Factor("ring.spring_rate", 3.0e4, levels=(2.0e4, 4.0e4))
+    tags = [c.tags for c in expand("one_at_a_time", {}, [scaled, valued], 0)]
+    assert tags[0]["varied"] == "" and tags[0]["level_scale"] == 1.0 and math.isnan(tags[0]["level_value"])
+    assert [(t["varied"], t["level_scale"], t["level_value"]) for t in tags[1:3]] == [
+        ("spool.spring_rate", 0.5, 2000.0), ("spool.spring_rate", 2.0, 8000.0)]
+    assert [t["level_value"] for t in tags[3:]] == [2.0e4, 4.0e4]
+    assert all(math.isnan(t["level_scale"]) for t in tags[3:])
+
+
+@pytest.mark.parametrize("name, options", [
+    ("one_at_a_time", {}), ("full_factorial", {}), ("latin_hypercube", {"samples": 7}), ("sobol", {"samples": 8}),
+    ("halton", {"samples": 5}), ("morris", {"trajectories": 3}), ("saltelli", {"samples": 8}),
+    ("saltelli", {"samples": 8, "second_order": False}), ("list", {"cases": [{"spool.mass": 0.01}] * 3}),
+])
+def test_design_size_is_known_before_expanding(name, options):
+    """design_size (used to refuse oversized designs up front) equals the rows the builder makes."""
+    kind = designs.DESIGNS[name].factor_kind
+    factors = LEVEL_FACTORS if kind == "levels" else [] if kind == "none" else \
+        [ranged("spool.spring_rate", 2000, 6000), ranged("ring.spring_rate", 1e4, 3e4), ranged("spool.mass", 5e-3, 2e-2)]
+    checked = check_design(name, options, factors)
+    assert designs.design_size(name, checked, factors) == len(expand(name, checked, factors, 0))
