@@ -45,7 +45,6 @@ singular values and rank of the Jacobian of the residuals in relative parameter 
 """
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
 import re
@@ -790,8 +789,6 @@ def _start_points(cal: Calibration) -> list[tuple[str, tuple[float, ...]]]:
 
 def calibrate(cal: Calibration, root: Path, *, jobs: int | None = None, backend: str | None = None) -> FitResult:
     """Fit ``cal.parameters`` to ``cal.targets``; runs under ``root`` (``results/<name>/``)."""
-    from scipy.optimize import least_squares
-
     t0 = time.perf_counter()
     ev = Evaluator(cal, root, jobs=jobs, backend=backend)
     starts = _start_points(cal)

@@ -11,6 +11,7 @@ import pandas as pd
 import pytest
 from typer.testing import CliRunner
 
+from model.params import load_pump
 from pipeline import store
 from pipeline.cli import app
 
@@ -64,16 +65,17 @@ def test_run_show_and_resume(in_tmp):
 
 def test_failed_runs_give_exit_1_and_rows(in_tmp):
     path = in_tmp.write_study(factors=None, design={"name": "list", "cases": [
-        {"label": "fine", "spool.spring_rate": 4000.0},
+        {"label": "fine", "spool.spring_rate": load_pump(in_tmp.pump_file).spool.spring_rate},
         {"label": "impossible", "geometry.max_eccentricity": 0.0045},    # rotor 24 mm + 4.5 mm > ring 28 mm
-        {"label": "also fine", "spool.spring_rate": 5000.0}]})
+        {"label": "also fine", "spool.spring_rate": 1.25 * load_pump(in_tmp.pump_file).spool.spring_rate}]})
     done = invoke("run", path, "--no-rrd")
     assert done.exit_code == 1, done.output
     assert "1 failed" in done.output and "failed: impossible [invalid]" in done.output
     table = pd.read_parquet(in_tmp.tmp_path / "results" / "small" / "runs.parquet").set_index("label")
     assert list(table["status"]) == ["ok", "invalid", "ok"]
     assert pd.isna(table.loc["impossible", "regulated_pressure_pa"])
-    assert table.loc["impossible", "spool.spring_rate"] == 4000.0          # base value where not set
+    base = load_pump(in_tmp.pump_file).spool.spring_rate
+    assert table.loc["impossible", "spool.spring_rate"] == base            # the pump file's value where not set
     assert table.loc["fine", "regulated_pressure_pa"] != table.loc["also fine", "regulated_pressure_pa"]
 
 
