@@ -81,7 +81,7 @@ __all__ = ["integrate_fast", "operating_points", "DEFAULT_OPTIONS", "EVENT_NAMES
 # 202 runs of tests/integration/test_fast_accuracy.py the largest error is ~1e-3 pu.
 DEFAULT_OPTIONS = SolverOptions(rtol=1e-4, atol_pu=1e-6)
 
-_WALL_CHECK_STEPS = 2000  # read the wall clock every this many accepted steps
+_WALL_CHECK_STEPS = 128   # read the wall clock every this many steps (~1 us each: <0.1 % of a run)
 _EVENT_EPS = 1e-12        # stop events fire 1e-12 strokes beyond the stop, as in solver.py
 _RELEASE_STROKES = RELEASE_STROKES  # release margin in strokes of spring force (PumpSystem.release_margin)
 _VELOCITY_RATE = 1e3      # [1/s] velocity tolerance >= position tolerance per millisecond
@@ -804,6 +804,11 @@ def _build(kernels_digest: str):
                     status, t_stop = -1, t
                     break
                 nsteps += 1
+                # the clock right after the step, before any branch below can skip it (events,
+                # restarts): a run past its wall-time limit stops within _WALL_CHECK_STEPS steps
+                if wall_limit_s > 0.0 and nsteps % _WALL_CHECK_STEPS == 1 and _read_clock() - wall0 > wall_limit_s:
+                    status, t_stop = -2, t
+                    break
                 if h_first < 0.0:
                     h_first = h
 
@@ -870,9 +875,6 @@ def _build(kernels_digest: str):
                     t_sol, h_sol = t, h
                     flg[_HAVE_SOL] = True
                     t = t_new
-                if wall_limit_s > 0.0 and nsteps % _WALL_CHECK_STEPS == 0 and _read_clock() - wall0 > wall_limit_s:
-                    status, t_stop = -2, t
-                    break
             if status != 0:
                 break
         if status == 0:  # the run ended on an event at its last instant: the state after it
