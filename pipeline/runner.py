@@ -498,7 +498,8 @@ def _git_commit() -> dict[str, Any]:
 
 def _versions() -> dict[str, str | None]:
     out: dict[str, str | None] = {"python": platform.python_version(), "model": MODEL_VERSION}
-    for dist in ("vdop-doe", "numpy", "scipy", "pandas", "pyarrow", "joblib", "SALib", "rerun-sdk"):
+    for dist in ("vdop-doe", "numpy", "scipy", "pandas", "pyarrow", "joblib", "SALib", "rerun-sdk", "numba",
+                 "llvmlite", "PyYAML"):
         try:
             out[dist] = metadata.version(dist)
         except metadata.PackageNotFoundError:

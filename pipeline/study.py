@@ -245,6 +245,7 @@ class _Loader:
         name = self._name()
         pump_path, pump = self._pump()
         profile, output_rate_hz, scenario = self._scenario()
+        self._profile = profile
         design, raw_options = self._design_spec()
         factors = self._factors(pump)
         if designs.DESIGNS.get(design) is not None and designs.DESIGNS[design].factor_kind == "none":
@@ -461,6 +462,14 @@ class _Loader:
                             * MEASURED_COLUMNS[column]})
         if out.isna().any().any() or len(out) < 2:
             raise self.error("measured", f"{path}: time_s and {column} must be >= 2 rows of numbers")
+        duration = getattr(self._profile, "duration_s", None)
+        if duration is None:
+            raise self.error("measured", "a steady study has no time axis to compare a trace with; allowed: a ramp, "
+                                         "steps or table profile")
+        lo, hi = float(out["time_s"].min()), float(out["time_s"].max())
+        if lo < 0.0 or hi > duration:        # the error metrics would be NaN there, silently
+            raise self.error("measured", f"{path}: time_s spans {lo:g} .. {hi:g} s, outside the simulated "
+                                         f"0 .. {duration:g} s; allowed: times within the profile")
         return path, out
 
     # -- scalars ----------------------------------------------------------------------------

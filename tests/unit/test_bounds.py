@@ -98,3 +98,14 @@ def test_a_ragged_or_bad_csv_row_names_its_line_and_cell(doe, tmp_path, text, wh
     (tmp_path / "cases.csv").write_text(text)
     err = refused_fast_and_small(doe.write_study(factors=None, design={"name": "csv", "path": "cases.csv"}))
     assert err.key == "design.path" and where in str(err)
+
+
+def test_a_measured_trace_outside_the_simulated_time_is_refused(doe, tmp_path):
+    """The short ramp lasts 10 s (DoeHelpers.short_ramp): a trace up to 12 s would give NaN errors."""
+    (tmp_path / "trace.csv").write_text("time_s,gallery_pressure_bar\n0,1.0\n12,2.5\n")
+    err = refused_fast_and_small(doe.write_study(measured="trace.csv"))
+    assert err.key == "measured" and "spans 0 .. 12 s, outside the simulated 0 .. 10 s" in str(err)
+    steady = doe.write_study(measured="trace.csv", scenario={"profile": {"kind": "steady", "speeds_rpm": [1000]}})
+    assert "a steady study has no time axis" in str(refused_fast_and_small(steady))
+    (tmp_path / "trace.csv").write_text("time_s,gallery_pressure_bar\n0,1.0\n10,2.5\n")
+    assert len(load_study(doe.write_study(measured="trace.csv"), expand=False).measured) == 2

@@ -196,3 +196,12 @@ def test_a_finished_study_is_recognised_and_a_warm_up_is_closed(doe, small):
     assert again.executed == 0 and again.skipped == 3 and prestart._pending is None
     changed = load_study(doe.write_study(factors={"spool.spring_rate": {"scale": [1, 1.5]}}))
     assert not runner.probably_complete(changed, layout)                   # another study file
+
+
+def test_the_manifest_lists_the_compiler_versions(doe, small):
+    from importlib import metadata
+
+    layout = StudyLayout(doe.tmp_path / "results" / "small")
+    run_study(small, layout, jobs=1, backend="inline", recordings=False, progress=None)
+    versions = store.read_manifest(layout)["versions"]
+    assert versions["numba"] == metadata.version("numba") and versions["llvmlite"] == metadata.version("llvmlite")
