@@ -139,7 +139,7 @@ def run(
     study_file: StudyFile,
     jobs: Annotated[Optional[int], typer.Option("--jobs", "-j", help="Parallel workers (default: the study's jobs; -1 all cores).")] = None,
     out: Annotated[Optional[Path], typer.Option("--out", help="Results root instead of ./results.")] = None,
-    force: Annotated[bool, typer.Option("--force", help="Run every run again, even finished ones.")] = False,
+    force: Annotated[bool, typer.Option("--force", help="Run every run again, even finished ones; also lets another study file of the same name write into its folder.")] = False,
     rerun_failed: Annotated[bool, typer.Option("--rerun-failed", help="Run failed runs again.")] = False,
     no_rrd: Annotated[bool, typer.Option("--no-rrd", help="Write no Rerun recordings.")] = False,
     rrd_per_run: Annotated[bool, typer.Option("--rrd-per-run", help="One .rrd per run even for > 50 runs.")] = False,
