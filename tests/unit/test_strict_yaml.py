@@ -74,3 +74,23 @@ def test_malformed_pump_file_does_not_echo_its_text(tmp_path):
     with pytest.raises(ParameterError) as err:
         load_pump(path)
     assert "s3cr3t" not in str(err.value) and "line" in str(err.value)
+
+
+def test_duplicate_keys_exit_2_naming_the_key_and_both_lines(doe):
+    """A pasted second factor line (lines 7 and 9 of the file written here) would drop levels."""
+    text = doe.write_study().read_text().replace(
+        "  spool.spring_rate:", "  spool.spring_rate:\n    scale: [1, 2]\n  spool.spring_rate:", 1)
+    path = doe.write_study("dup.yaml", text=text)
+    first = 1 + text.splitlines().index("  spool.spring_rate:")
+    done = doe.invoke("validate", path, rc=2)
+    assert done.output.count("\n") == 1
+    assert f"duplicate key 'spool.spring_rate' at lines {first} and {first + 2}" in done.output
+
+
+def test_calibration_files_share_the_strict_loader(tmp_path):
+    from pipeline.study import read_study_yaml
+
+    path = tmp_path / "cal.yaml"
+    path.write_text("name: fit\nstarts: 3\nstarts: 4\n")
+    with pytest.raises(StudyError, match="duplicate key 'starts' at lines 2 and 3"):
+        read_study_yaml(path, what="calibration")
