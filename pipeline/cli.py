@@ -402,5 +402,27 @@ def analyze(
     typer.echo(summary_text(result))
 
 
+@app.command()
+def report(
+    folder: StudyFolder,
+    open_: Annotated[bool, typer.Option("--open", help="Open the page in a web browser afterwards.")] = False,
+    no_analyze: Annotated[bool, typer.Option("--no-analyze", help="Do not run the sensitivity analysis when it is missing.")] = False,
+) -> None:
+    """One self-contained HTML page of a study (report.html in its folder): traces against speed or
+    time, sensitivity, the design-space map, the base pump's steady curves and the runs table."""
+    from .report import build_report
+
+    try:
+        path = build_report(folder, analyze=not no_analyze)
+    except (FileNotFoundError, PathError) as err:
+        raise _fail(str(err)) from None
+    typer.echo(f"report: {path}")
+    if open_:
+        import webbrowser
+
+        if not webbrowser.open(path.resolve().as_uri()):
+            typer.echo(f"no browser here; open {path} on a machine with one")
+
+
 if __name__ == "__main__":
     app()

@@ -22,7 +22,7 @@ import pyarrow.parquet as pq
 from .. import store
 from . import estimators as est
 
-__all__ = ["analyze", "load_signals", "write_recording"]
+__all__ = ["analyze", "load_signals", "write_recording", "simulate_base"]
 
 
 def load_signals(layout: store.StudyLayout, run_ids, signals) -> tuple[np.ndarray, dict[str, np.ndarray]]:
@@ -99,24 +99,30 @@ def analyze(inputs, method, opts, seed: int, result) -> None:
 
 
 def _base_run(inputs, signals):
-    """The study's base pump simulated on the study's scenario (the design has no base run)."""
+    frame, note = simulate_base(inputs.manifest)
+    if frame is None:
+        return None, f"the median of the runs ({note})"
+    return (frame["time_s"].to_numpy(), {s: frame[s].to_numpy() for s in signals}), note
+
+
+def simulate_base(manifest: dict):
+    """(time series, note) of the study's base pump on the study's scenario, simulated now from the
+    manifest (sampled designs have no base run); (None, why) when that is not possible."""
     from model.params import ParameterError, pump_from_dict
     from model.profiles import ProfileError, profile_from_dict
     from model.simulate import Scenario, simulate
 
-    study = inputs.manifest["study"]
+    study = manifest["study"]
     try:
         pump = pump_from_dict(study["pump_parameters"])
         profile = profile_from_dict(study["scenario"]["profile"], base_dir=Path(study["source"]).parent)
         res = simulate(pump, Scenario(profile, float(study["scenario"]["output_rate_hz"])),
                        solver=study.get("solver", "fast"))
     except (ParameterError, ProfileError, OSError, KeyError) as err:
-        return None, f"the median of the runs (base pump not simulated: {err})"
+        return None, f"base pump not simulated: {err}"
     if not res.success:
-        return None, f"the median of the runs (base pump run failed: {res.message})"
-    frame = res.timeseries
-    return (frame["time_s"].to_numpy(), {s: frame[s].to_numpy() for s in signals}), \
-        "the base pump (its nominal parameters, simulated now)"
+        return None, f"base pump run failed: {res.message}"
+    return res.timeseries, "the base pump (its nominal parameters, simulated now)"
 
 
 _IN_SIGNAL_UNITS = ("mu", "mu_star", "sigma")   # Morris effects carry the signal's unit

@@ -1,0 +1,129 @@
+"""What the report draws, read from the stored study (manifest, runs.parquet, timeseries/,
+sensitivity*.parquet): never from a worker's memory, so a report shows exactly what is on disk.
+
+Traces are thinned to at most :data:`MAX_POINTS` evenly spaced samples per run (the figures are
+~1 000 px wide), held as float32, and studies with more than :data:`OVERLAY_MAX_RUNS` runs are
+summarised as percentile bands, so memory stays bounded (4 000 runs x 6 signals x 1 000 points
+is ~100 MB).
+"""
+from __future__ import annotations
+
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from .. import store
+
+__all__ = ["StudyData", "load", "TRACE_COLUMNS", "OVERLAY_MAX_RUNS", "MAX_POINTS", "KEY_METRICS"]
+
+TRACE_COLUMNS = ("time_s", "engine_speed_rpm", "gallery_pressure_pa", "eccentricity_pu", "valve_opening_pu",
+                 "pump_flow_m3s", "engine_flow_m3s", "control_flow_m3s")
+OVERLAY_MAX_RUNS = 30
+MAX_POINTS = 1000
+KEY_METRICS = ("regulated_pressure_pa", "cracking_speed_rpm", "onset_speed_rpm", "max_gallery_pressure_pa",
+               "min_eccentricity_pu", "max_valve_opening_pu", "ripple_pa", "energy_saved_j", "oscillating")
+
+
+@dataclass
+class StudyData:
+    """One study's stored results, as the report needs them."""
+
+    folder: Path
+    layout: store.StudyLayout
+    manifest: dict[str, Any]
+    runs: pd.DataFrame                      # runs.parquet, design order
+    factors: list[str]
+    design: str
+    profile_kind: str
+    traces: dict[str, pd.DataFrame] = field(default_factory=dict)   # run_id -> thinned trace (small studies)
+    bands: dict[str, np.ndarray] | None = None    # signal -> (n_runs, n_points) (large studies)
+    band_x: dict[str, np.ndarray] | None = None   # "time_s"/"engine_speed_rpm" -> (n_points,)
+
+    @property
+    def x_column(self) -> str:
+        """Engine speed for ramps and steady studies (the thesis' P_g(n) view), else time."""
+        return "engine_speed_rpm" if self.profile_kind in ("ramp", "steady") else "time_s"
+
+    @property
+    def ok_runs(self) -> pd.DataFrame:
+        return self.runs[self.runs["status"] == "ok"]
+
+    @property
+    def large(self) -> bool:
+        return len(self.ok_runs) > OVERLAY_MAX_RUNS
+
+
+def load(folder: str | Path) -> StudyData:
+    """Read a study folder for the report (see module docstring)."""
+    folder = Path(folder)
+    layout = store.layout_of(folder)
+    manifest = store.read_manifest(layout)
+    if manifest is None or not layout.runs_parquet.is_file():
+        raise FileNotFoundError(f"{folder}: no manifest.json or runs.parquet; run the study first")
+    runs = store.read_table(layout.runs_parquet)
+    study = manifest["study"]
+    factors = list(study.get("factors") or {})
+    if not factors:
+        design = store.read_table(layout.design_parquet)
+        factors = [c for c in design.columns if c not in ("case_index", "run_id", "label")]
+    data = StudyData(folder, layout, manifest, runs, factors, study["design"]["name"],
+                     str(study["scenario"]["profile"].get("kind", "")))
+    ids = list(data.ok_runs["run_id"])
+    if data.large:
+        data.band_x, data.bands = _band_matrix(layout, ids)
+    else:
+        data.traces = dict(zip(ids, _read_many(layout, ids)))
+    return data
+
+
+def _thin(n: int) -> np.ndarray:
+    return np.unique(np.linspace(0, n - 1, min(n, MAX_POINTS)).round().astype(int)) if n else np.arange(0)
+
+
+def _read_one(layout: store.StudyLayout, run_id: str) -> pd.DataFrame:
+    path = layout.timeseries_path(run_id)
+    try:
+        table = pq.read_table(path, columns=[c for c in TRACE_COLUMNS if c in pq.read_schema(path).names])
+    except pa.ArrowException as err:
+        raise store.CorruptFileError(path, str(err)) from None
+    frame = table.to_pandas()
+    return frame.iloc[_thin(len(frame))].reset_index(drop=True)
+
+
+def _read_many(layout: store.StudyLayout, run_ids: list[str]):
+    with ThreadPoolExecutor(max_workers=8) as pool:     # pyarrow releases the GIL while it reads
+        yield from pool.map(lambda rid: _read_one(layout, rid), run_ids)
+
+
+def _band_matrix(layout: store.StudyLayout, run_ids: list[str]):
+    """Every run's thinned signals stacked (float32); the x axes from the first run."""
+    signals = [c for c in TRACE_COLUMNS if c not in ("time_s",)]
+    mats: dict[str, np.ndarray] = {}
+    x: dict[str, np.ndarray] = {}
+    for i, frame in enumerate(_read_many(layout, run_ids)):
+        if i == 0:
+            n = len(frame)
+            mats = {s: np.full((len(run_ids), n), np.nan, dtype=np.float32) for s in signals if s in frame}
+            x = {"time_s": frame["time_s"].to_numpy(), "engine_speed_rpm": frame["engine_speed_rpm"].to_numpy()}
+        if len(frame) != len(x["time_s"]):
+            continue      # another output grid (cannot happen within one study): left out of the bands
+        for s in mats:
+            mats[s][i] = frame[s].to_numpy(dtype=np.float32)
+    return x, mats
+
+
+def sensitivity_tables(layout: store.StudyLayout) -> dict[str, pd.DataFrame]:
+    """The analysis outputs that exist: sensitivity, convergence, timeseries."""
+    out = {}
+    for key, name in (("indices", "sensitivity.parquet"), ("convergence", "convergence.parquet"),
+                      ("timeseries", "sensitivity_timeseries.parquet")):
+        path = layout.root / name
+        if path.is_file():
+            out[key] = store.read_table(path)
+    return out

@@ -1,0 +1,304 @@
+"""The report's figures: one function per picture over the stored (tidy) data, matplotlib Agg.
+
+Every figure is returned as a :class:`Figure`: a PNG embedded as base64 and the sha256 of the
+numbers it drew (``data_sha256``), so a test can tell that a figure follows the stored data.
+Units are converted here, at the edge: bar, L/min, rpm, pu.
+"""
+from __future__ import annotations
+
+import base64
+import hashlib
+import io
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+
+from ..recording import display_unit
+
+__all__ = ["Figure", "overlay", "bands", "index_bars", "index_heatmap", "convergence", "time_resolved",
+           "scatter_matrix", "steady_curves", "PANELS"]
+
+# (column, axis label, display scale): the thesis' Figs 3.2-3.5 and 3.11-3.14 quantities
+PANELS = (("gallery_pressure_pa", "gallery pressure [bar]", 1e-5),
+          ("eccentricity_pu", "eccentricity e/e_max [pu]", 1.0),
+          ("valve_opening_pu", "valve opening h/d_h [pu]", 1.0),
+          ("flows", "flow [L/min]", 6e4))
+FLOWS = (("pump_flow_m3s", "pump"), ("engine_flow_m3s", "to engine"), ("control_flow_m3s", "control"))
+X_LABELS = {"engine_speed_rpm": "engine speed [rpm]", "time_s": "time [s]"}
+STATUS_COLOURS = {"regulating": "#1f77b4", "not regulating": "#ff7f0e", "oscillating": "#d62728",
+                  "failed": "#000000"}
+WIDTH_IN = 11.0
+
+
+@dataclass(frozen=True)
+class Figure:
+    id: str
+    title: str
+    caption: str
+    png_base64: str
+    data_sha256: str
+
+
+def _digest(*arrays) -> str:
+    h = hashlib.sha256()
+    for a in arrays:
+        h.update(np.ascontiguousarray(np.asarray(a, dtype=np.float64)).tobytes())
+    return h.hexdigest()
+
+
+def _finish(fig, fig_id: str, title: str, caption: str, data) -> Figure:
+    import matplotlib.pyplot as plt
+
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=96, bbox_inches="tight")
+    plt.close(fig)
+    return Figure(fig_id, title, caption, base64.b64encode(buf.getvalue()).decode("ascii"), _digest(*data))
+
+
+def _figure(rows: int, cols: int, height_per_row: float = 3.0):
+    import matplotlib
+
+    matplotlib.use("Agg", force=True)
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(rows, cols, figsize=(WIDTH_IN, height_per_row * rows), squeeze=False,
+                             layout="constrained")
+    return fig, axes
+
+
+def _colours(n: int):
+    import matplotlib
+
+    cmap = matplotlib.colormaps["viridis"]
+    return [cmap(i / (n - 1) if n > 1 else 0.5) for i in range(n)]
+
+
+# ------------------------------------------------------------------------- traces
+
+
+def overlay(fig_id: str, title: str, traces: list[tuple[str, pd.DataFrame]], x: str, caption: str) -> Figure:
+    """Gallery pressure, eccentricity, valve opening and flows of a few runs against ``x``, one
+    colour per run (levels in order), legend by run label."""
+    fig, axes = _figure(2, 2)
+    data = []
+    colours = _colours(len(traces))
+    for (label, frame), colour in zip(traces, colours):
+        xv = frame[x].to_numpy()
+        data.append(xv)
+        for ax, (column, _, scale) in zip(axes.flat, PANELS):
+            if column == "flows":
+                for (col, _), style in zip(FLOWS, ("-", "--", ":")):
+                    if col in frame:
+                        ax.plot(xv, frame[col] * scale, style, color=colour, lw=1.2)
+                        data.append(frame[col].to_numpy())
+            else:
+                ax.plot(xv, frame[column] * scale, color=colour, lw=1.4, label=label)
+                data.append(frame[column].to_numpy())
+    for ax, (_, ylabel, _) in zip(axes.flat, PANELS):
+        ax.set_xlabel(X_LABELS[x])
+        ax.set_ylabel(ylabel)
+        ax.grid(alpha=0.3)
+    if len(traces) <= 12:
+        axes[0, 0].legend(fontsize=8, loc="best")
+    for (_, name), style in zip(FLOWS, ("-", "--", ":")):   # the flows panel: line style = which flow
+        axes[1, 1].plot([], [], style, color="0.3", label=name)
+    axes[1, 1].legend(fontsize=7, loc="best")
+    fig.suptitle(title)
+    return _finish(fig, fig_id, title, caption, data)
+
+
+def bands(fig_id: str, title: str, x: np.ndarray, mats: dict[str, np.ndarray], base: pd.DataFrame | None,
+          xname: str, caption: str) -> Figure:
+    """Median and 5-95 % band of each signal over all runs (no spaghetti), plus the base run."""
+    fig, axes = _figure(2, 2)
+    data = [x]
+    for ax, (column, ylabel, scale) in zip(axes.flat, PANELS):
+        columns = [c for c, _ in FLOWS] if column == "flows" else [column]
+        for col, colour in zip(columns, ("#1f77b4", "#2ca02c", "#9467bd")):
+            if col not in mats:
+                continue
+            with np.errstate(all="ignore"):
+                p05, p50, p95 = np.nanpercentile(mats[col].astype(np.float64), [5, 50, 95], axis=0)
+            data += [p05, p50, p95]
+            name = dict(FLOWS).get(col, "")
+            ax.fill_between(x, p05 * scale, p95 * scale, color=colour, alpha=0.25,
+                            label=f"{name} 5-95 %".strip())
+            ax.plot(x, p50 * scale, color=colour, lw=1.4, label=f"{name} median".strip())
+            if base is not None and col in base:
+                ax.plot(base[xname], base[col] * scale, color="k", lw=1.0, ls="--",
+                        label=f"{name} base".strip())
+                data.append(base[col].to_numpy())
+        ax.set_xlabel(X_LABELS[xname])
+        ax.set_ylabel(ylabel)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7, loc="best")
+    fig.suptitle(title)
+    return _finish(fig, fig_id, title, caption, data)
+
+
+# -------------------------------------------------------------------- sensitivity
+
+
+def _metric_label(metric: str) -> str:
+    name, unit, _ = display_unit(metric)
+    return "oscillating [probability]" if metric == "oscillating" else (f"{name} [{unit}]" if unit else metric)
+
+
+def index_bars(fig_id: str, table: pd.DataFrame, metrics: list[str], indices: list[str], caption: str) -> Figure:
+    """Bars of the indices of each factor with their confidence intervals, one panel per metric."""
+    n = len(metrics)
+    cols = 2 if n > 1 else 1
+    fig, axes = _figure(math.ceil(n / cols), cols, 3.2)
+    data = []
+    for ax, metric in zip(axes.flat, metrics):
+        block = table[(table["metric"] == metric) & table["index"].isin(indices) & table["factor_2"].isna()]
+        factors = list(dict.fromkeys(block["factor"]))
+        width = 0.8 / max(len(indices), 1)
+        for i, index in enumerate(indices):
+            rows = block[block["index"] == index].set_index("factor").reindex(factors)
+            pos = np.arange(len(factors)) + (i - (len(indices) - 1) / 2) * width
+            value = rows["value"].to_numpy(dtype=float)
+            err = np.vstack([value - rows["conf_low"].to_numpy(dtype=float),
+                             rows["conf_high"].to_numpy(dtype=float) - value])
+            err = np.where(np.isfinite(err), err, 0.0)
+            ax.barh(pos, value, height=width, xerr=err, capsize=2, label=index)
+            data += [value, err]
+        ax.set_yticks(np.arange(len(factors)), factors, fontsize=8)
+        ax.invert_yaxis()
+        ax.axvline(0.0, color="k", lw=0.6)
+        ax.set_title(_metric_label(metric), fontsize=9)
+        ax.grid(alpha=0.3, axis="x")
+        ax.legend(fontsize=7)
+    for ax in list(axes.flat)[n:]:
+        ax.set_visible(False)
+    return _finish(fig, fig_id, "Sensitivity indices with confidence intervals", caption, data)
+
+
+def index_heatmap(fig_id: str, table: pd.DataFrame, index: str, caption: str) -> Figure:
+    """Metrics x factors map of one index (for many factors and metrics at a glance)."""
+    block = table[(table["index"] == index) & table["factor_2"].isna()]
+    grid = block.pivot_table(index="metric", columns="factor", values="value", aggfunc="first", sort=False)
+    fig, axes = _figure(1, 1, max(2.5, 0.35 * len(grid) + 1.5))
+    ax = axes[0, 0]
+    values = grid.to_numpy(dtype=float)
+    limit = np.nanmax(np.abs(values)) if np.isfinite(values).any() else 1.0
+    image = ax.imshow(values, cmap="RdBu_r", vmin=-limit, vmax=limit, aspect="auto")
+    ax.set_xticks(np.arange(grid.shape[1]), grid.columns, rotation=30, ha="right", fontsize=8)
+    ax.set_yticks(np.arange(grid.shape[0]), grid.index, fontsize=8)
+    for (i, j), v in np.ndenumerate(values):
+        if np.isfinite(v):
+            ax.text(j, i, f"{v:.2g}", ha="center", va="center", fontsize=7)
+    fig.colorbar(image, ax=ax, label=index)
+    return _finish(fig, fig_id, f"{index} of every metric and factor", caption, [values])
+
+
+def convergence(fig_id: str, table: pd.DataFrame, metrics: list[str], index: str, caption: str) -> Figure:
+    """Each factor's index against the design size, with its CI, one panel per metric."""
+    n = len(metrics)
+    cols = 2 if n > 1 else 1
+    fig, axes = _figure(math.ceil(n / cols), cols, 3.0)
+    data = []
+    for ax, metric in zip(axes.flat, metrics):
+        block = table[(table["metric"] == metric) & (table["index"] == index) & table["factor_2"].isna()]
+        factors = list(dict.fromkeys(block["factor"]))
+        for factor, colour in zip(factors, _colours(len(factors))):
+            rows = block[block["factor"] == factor].sort_values("size")
+            ax.fill_between(rows["size"], rows["conf_low"], rows["conf_high"], color=colour, alpha=0.2)
+            ax.plot(rows["size"], rows["value"], "o-", color=colour, label=factor, ms=3)
+            data += [rows["size"].to_numpy(), rows["value"].to_numpy()]
+        ax.set_xscale("log", base=2)
+        ax.set_xlabel("design size")
+        ax.set_ylabel(index)
+        ax.set_title(_metric_label(metric), fontsize=9)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    for ax in list(axes.flat)[n:]:
+        ax.set_visible(False)
+    return _finish(fig, fig_id, f"Convergence of {index} with the design size", caption, data)
+
+
+def time_resolved(fig_id: str, table: pd.DataFrame, index: str, x: np.ndarray | None, xname: str,
+                  caption: str) -> Figure:
+    """``index`` of every factor over the cycle, one panel per signal (x: speed at each output time)."""
+    signals = list(dict.fromkeys(table["signal"]))
+    fig, axes = _figure(len(signals), 1, 2.6)
+    data = []
+    for ax, signal in zip(axes[:, 0], signals):
+        block = table[(table["signal"] == signal) & (table["index"] == index)]
+        factors = list(dict.fromkeys(block["factor"]))
+        for factor, colour in zip(factors, _colours(len(factors))):
+            rows = block[block["factor"] == factor].sort_values("time_s")
+            xv = rows["time_s"].to_numpy() if x is None else x[: len(rows)]
+            ax.plot(xv, rows["value"], color=colour, lw=1.2, label=factor)
+            data += [rows["value"].to_numpy()]
+        ax.set_ylabel(f"{index} of {display_unit(signal)[0]}", fontsize=8)
+        ax.set_xlabel(X_LABELS[xname if x is not None else "time_s"])
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7, ncol=2)
+    return _finish(fig, fig_id, f"Time-resolved {index}", caption, data)
+
+
+def scatter_matrix(fig_id: str, runs: pd.DataFrame, factors: list[str], metrics: list[str], caption: str) -> Figure:
+    """Each metric against each factor, runs coloured by what the pump did: regulating, not
+    regulating (no regulated pressure), oscillating, failed (drawn on the lower edge: no metrics)."""
+    fig, axes = _figure(len(metrics), len(factors), 2.0)
+    state = np.where(runs["status"] != "ok", "failed",
+                     np.where(runs.get("oscillating", pd.Series(False, index=runs.index)).fillna(False).astype(bool),
+                              "oscillating",
+                              np.where(runs["regulated_pressure_pa"].isna(), "not regulating", "regulating")))
+    data = []
+    for i, metric in enumerate(metrics):
+        _, unit, scale = display_unit(metric)
+        y = runs[metric].astype("float64").to_numpy() * scale
+        finite = y[np.isfinite(y)]
+        floor = finite.min() if finite.size else 0.0
+        data.append(np.nan_to_num(y, nan=-1.0))
+        for j, factor in enumerate(factors):
+            ax = axes[i, j]
+            xv = runs[factor].to_numpy(dtype=float)
+            for name, colour in STATUS_COLOURS.items():
+                rows = state == name
+                if not rows.any():
+                    continue
+                # a failed run has no metrics: drawn on the lower edge; an undefined metric of a run
+                # that ran (no regulated pressure without regulation) is not drawn
+                yy = np.full(rows.sum(), floor) if name == "failed" else y[rows]
+                ax.scatter(xv[rows], yy, s=8 if name != "failed" else 18, color=colour,
+                           marker="x" if name == "failed" else "o", label=f"{name} ({int(rows.sum())})",
+                           alpha=0.8, linewidths=1)
+            if i == len(metrics) - 1:
+                ax.set_xlabel(factor, fontsize=7)
+            if j == 0:
+                ax.set_ylabel(_metric_label(metric), fontsize=7)
+            ax.tick_params(labelsize=6)
+            ax.grid(alpha=0.3)
+    handles, labels = axes[0, 0].get_legend_handles_labels()
+    for ax in axes.flat:
+        h, lab = ax.get_legend_handles_labels()
+        for hh, ll in zip(h, lab):
+            if ll not in labels:
+                handles.append(hh)
+                labels.append(ll)
+    fig.legend(handles, labels, loc="upper center", ncol=4, fontsize=8)
+    codes = {name: k for k, name in enumerate(STATUS_COLOURS)}
+    data.append(np.array([codes[s] for s in state], dtype=float))
+    counts = ", ".join(f"{name} {int((state == name).sum())}" for name in STATUS_COLOURS)
+    return _finish(fig, fig_id, "Where in the design space the pump works", f"{caption} Runs: {counts}.", data)
+
+
+def steady_curves(fig_id: str, frame: pd.DataFrame, caption: str) -> Figure:
+    """Static equilibrium of the base pump against engine speed: pressure, eccentricity, control flow."""
+    fig, axes = _figure(1, 3, 3.2)
+    n = frame["engine_speed_rpm"].to_numpy()
+    series = ((frame["gallery_pressure_pa"] * 1e-5, "gallery pressure [bar]"),
+              (frame["eccentricity_pu"], "eccentricity e/e_max [pu]"),
+              (frame["control_flow_m3s"] * 6e4, "control flow [L/min]"))
+    for ax, (values, label) in zip(axes[0], series):
+        ax.plot(n, values, color="#1f77b4", lw=1.5)
+        ax.set_xlabel("engine speed [rpm]")
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+    return _finish(fig, fig_id, "Steady characteristic of the base pump", caption,
+                   [n] + [np.asarray(v) for v, _ in series])

@@ -1,0 +1,144 @@
+"""``vdop-doe report`` on real small studies: a self-contained page whose figures follow the
+stored data.
+
+What is checked: the page parses as HTML (the standard library's parser, every tag closed in
+order), every section and the figures each kind of study must have are there, nothing points to
+an external resource (no ``http`` in a ``src`` or ``href``), failed runs appear in the runs table
+and in the design-space map's counts, and a figure's ``data-sha256`` (the digest of the numbers it
+drew) changes when one stored value changes.
+"""
+from __future__ import annotations
+
+from html.parser import HTMLParser
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pyarrow.parquet as pq
+import pytest
+from typer.testing import CliRunner
+
+from model.params import get_value, load_pump
+from pipeline.cli import app
+from pipeline.report.page import SECTIONS
+
+runner = CliRunner()
+PUMP = Path(__file__).resolve().parents[2] / "configs" / "pumps" / "reference.yaml"
+VOID = {"img", "meta", "br", "hr", "link", "input"}
+
+
+class _Page(HTMLParser):
+    """Collects ids, figures and every src/href; checks that tags close in order."""
+
+    def __init__(self):
+        super().__init__()
+        self.stack, self.ids, self.figures, self.links, self.errors = [], set(), {}, [], []
+        self.sections = []
+
+    def handle_starttag(self, tag, attrs):
+        attrs = dict(attrs)
+        if tag not in VOID:
+            self.stack.append(tag)
+        if "id" in attrs:
+            self.ids.add(attrs["id"])
+        if tag == "section":
+            self.sections.append(attrs.get("id"))
+        if tag == "figure":
+            self.figures[attrs["id"]] = attrs.get("data-sha256")
+        self.links += [attrs[k] for k in ("src", "href") if k in attrs]
+
+    def handle_endtag(self, tag):
+        if tag in VOID:
+            return
+        if not self.stack or self.stack.pop() != tag:
+            self.errors.append(tag)
+
+
+def parse(path: Path) -> _Page:
+    page = _Page()
+    text = path.read_text(encoding="utf-8")
+    assert text.startswith("<!DOCTYPE html>")
+    page.feed(text)
+    page.close()
+    assert not page.errors and not page.stack, (page.errors, page.stack)
+    assert page.sections == list(SECTIONS)
+    assert all(link.startswith("data:image/png;base64,") for link in page.links), page.links[:3]
+    assert "http" not in " ".join(page.links)
+    page.text = text
+    return page
+
+
+def _range(key, lo, hi):
+    base = get_value(load_pump(PUMP), key)
+    return {"range": [lo * base, hi * base]}
+
+
+@pytest.fixture
+def in_tmp(doe, monkeypatch):
+    monkeypatch.chdir(doe.tmp_path)
+    return doe
+
+
+def _study(doe, name, rc=0, **overrides):
+    path = doe.write_study(f"{name}.yaml", name=name, solver="fast", jobs=1, **overrides)
+    done = runner.invoke(app, ["run", str(path), "--no-rrd"])
+    assert done.exit_code == rc, done.output
+    report = runner.invoke(app, ["report", f"results/{name}"])
+    assert report.exit_code == 0, report.output
+    return doe.tmp_path / "results" / name
+
+
+def test_one_at_a_time_report_has_one_overlay_per_factor(in_tmp):
+    folder = _study(in_tmp, "oat", factors={"spool.spring_rate": {"scale": [0.8, 1, 1.2]},
+                                            "ring.spring_rate": {"scale": [0.5, 1, 2]}})
+    page = parse(folder / "report.html")
+    assert {"fig-overlay-spool.spring_rate", "fig-overlay-ring.spring_rate", "fig-indices", "fig-heatmap",
+            "fig-map", "fig-steady"} <= set(page.figures)
+    assert "fig-convergence" not in page.figures              # nothing is sampled in a level design
+    assert (folder / "sensitivity.parquet").is_file()         # the analysis ran for the report
+
+
+def test_saltelli_report_has_bands_indices_convergence_and_time_resolved_indices(in_tmp):
+    factors = {"spool.spring_rate": _range("spool.spring_rate", 0.85, 1.15),
+               "ring.spring_rate": _range("ring.spring_rate", 0.8, 1.2)}
+    folder = _study(in_tmp, "salt", factors=factors, design={"name": "saltelli", "samples": 8})
+    page = parse(folder / "report.html")
+    assert {"fig-bands", "fig-indices", "fig-heatmap", "fig-convergence", "fig-timeresolved", "fig-map",
+            "fig-steady"} <= set(page.figures)
+
+
+def test_latin_hypercube_report_and_figures_follow_the_stored_data(in_tmp):
+    factors = {"spool.precompression": _range("spool.precompression", 0.9, 1.1),
+               "orifice.diameter": _range("orifice.diameter", 0.8, 1.2)}
+    folder = _study(in_tmp, "lhs", factors=factors, design={"name": "latin_hypercube", "samples": 12})
+    page = parse(folder / "report.html")
+    assert {"fig-overlay", "fig-indices", "fig-heatmap", "fig-convergence", "fig-map", "fig-steady"} <= set(page.figures)
+    # one stored value changes: the map (runs.parquet) and the overlay (a time series) follow it
+    runs = pd.read_parquet(folder / "runs.parquet")
+    runs.loc[3, "regulated_pressure_pa"] *= 1.01
+    runs.to_parquet(folder / "runs.parquet", index=False)
+    series = folder / "timeseries" / f"{runs.loc[5, 'run_id']}.parquet"
+    table = pq.read_table(series)
+    column = table.schema.get_field_index("gallery_pressure_pa")
+    values = table.column(column).to_numpy().copy()
+    values[len(values) // 2] += 1000.0
+    pq.write_table(table.set_column(column, table.schema.field(column), [values]), series)
+    assert runner.invoke(app, ["report", "results/lhs", "--no-analyze"]).exit_code == 0
+    again = parse(folder / "report.html")
+    assert again.figures["fig-map"] != page.figures["fig-map"]
+    assert again.figures["fig-overlay"] != page.figures["fig-overlay"]
+    assert again.figures["fig-steady"] == page.figures["fig-steady"]      # the base pump did not change
+
+
+def test_failed_runs_appear_in_the_table_and_the_map(in_tmp):
+    folder = _study(in_tmp, "broken", rc=1, factors=None, design={"name": "list", "cases": [
+        {"label": "a", "spool.spring_rate": 0.9 * get_value(load_pump(PUMP), "spool.spring_rate")},
+        {"label": "impossible", "geometry.max_eccentricity": 0.0045},    # rotor + e_max beyond the ring
+        {"label": "b", "spool.spring_rate": 1.1 * get_value(load_pump(PUMP), "spool.spring_rate")}]})
+    page = parse(folder / "report.html")
+    message = pd.read_parquet(folder / "runs.parquet").set_index("label").loc["impossible", "message"]
+    assert '<tr class="failed">' in page.text and "impossible" in page.text
+    assert message.split(":")[0] in page.text
+    assert "failed 1." in page.text                       # the map's counts
+    assert "Not available" in page.text                   # no sensitivity with a failed run, said why
+    assert np.all([f in page.figures for f in ("fig-map", "fig-steady")])
