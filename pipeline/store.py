@@ -57,9 +57,10 @@ METRIC_COLUMNS = (
     "cracking_speed_rpm", "onset_speed_rpm", "regulated_pressure_pa", "max_gallery_pressure_pa",
     "min_gallery_pressure_pa", "min_eccentricity_pu", "max_valve_opening_pu", "ripple_pa", "oscillating",
     "overshoot_pa", "cycle_energy_j", "fixed_pump_energy_j", "energy_saved_j", "rmse_pa", "max_error_pa",
-    "solver_steps", "solver_nfev", "wall_time_s",
+    "solver_steps", "solver_nfev", "wall_time_s", "max_window_bernoulli_ratio", "open_from_start",
+    "regulating_from_start",
 )
-_BOOL_METRICS = ("oscillating",)
+_BOOL_METRICS = ("oscillating", "open_from_start", "regulating_from_start")
 _INT_METRICS = ("solver_steps", "solver_nfev")
 
 

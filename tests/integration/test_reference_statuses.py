@@ -1,4 +1,5 @@
-"""The reference solver's 'failed' and 'chattering' statuses, through the pipeline (vdop-doe run).
+"""The reference solver's 'failed' and 'chattering' statuses, and the start flags, through the
+pipeline (vdop-doe run).
 
 A run that fails numerically is a row with its status and message, NaN metrics and no time series,
 and the study exits 1 (README, "What you get from a study").  Expected values: the statuses and
@@ -63,3 +64,20 @@ def test_a_numerically_failing_pump_is_a_failed_row(in_tmp, solver):
     assert done.exit_code == 1, done.output
     assert "[failed]" in done.output
     _assert_failed_rows(table, folder, "failed", "integration failed at t=0 s")
+
+
+def test_start_flags_are_boolean_columns_of_the_run_table(in_tmp):
+    """open_from_start / regulating_from_start reach runs.parquet as nullable booleans: a ramp from
+    2500 rpm starts above every run's cracking speed (all true, cracking NaN), a ramp from rest
+    below (all false, cracking measured)."""
+    above = {"profile": {"kind": "ramp", "start_rpm": 2500, "end_rpm": 3000, "duration_s": 5}, "output_rate_hz": 10}
+    done, table, _ = _run(in_tmp, scenario=above)
+    assert done.exit_code == 0, done.output
+    assert str(table["open_from_start"].dtype) == "boolean" and table["open_from_start"].all()
+    assert table["cracking_speed_rpm"].isna().all()
+    assert table["message"].str.contains("the valve is open from the start").all()
+    rest = {"profile": {"kind": "ramp", "start_rpm": 0, "end_rpm": 3000, "duration_s": 5}, "output_rate_hz": 10}
+    done, table, _ = _run(in_tmp, scenario=rest, name="small")
+    assert done.exit_code == 0, done.output
+    assert not table["open_from_start"].any() and not table["regulating_from_start"].any()
+    assert (table["cracking_speed_rpm"] > 0).all() and (table["message"] == "ok").all()
