@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import difflib
 import math
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
@@ -374,8 +375,12 @@ def _pump_from_dict(data: Mapping[str, Any]) -> Pump:
         raise ParameterError("<top level>", f"expected a mapping of sections, got {type(data).__name__}")
     for key in data:
         if key not in _TOP_LEVEL:
-            raise ParameterError(str(key)[:40], "unknown section; allowed: " + ", ".join(_TOP_LEVEL)
-                                 + _did_you_mean(str(key), _TOP_LEVEL))
+            # a key that is no identifier is not echoed: a file given as a pump by mistake
+            # (``--set pump=/etc/shadow``) must not have its first line printed
+            shown = str(key) if re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]{0,39}", str(key)) else "<a key that is not a name>"
+            raise ParameterError(shown, "unknown section; allowed: " + ", ".join(_TOP_LEVEL)
+                                 + (_did_you_mean(str(key), _TOP_LEVEL) if shown == str(key) else "")
+                                 + "; is this a pump file?")
     built = {}
     for name, cls in SECTIONS.items():
         if name not in data:

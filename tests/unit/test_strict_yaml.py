@@ -94,3 +94,11 @@ def test_calibration_files_share_the_strict_loader(tmp_path):
     path.write_text("name: fit\nstarts: 3\nstarts: 4\n")
     with pytest.raises(StudyError, match="duplicate key 'starts' at lines 2 and 3"):
         read_study_yaml(path, what="calibration")
+
+
+def test_a_shadow_like_file_given_as_a_pump_is_not_echoed(doe, tmp_path):
+    """/etc/shadow parses as a mapping whose first key is its first line (this file imitates it)."""
+    secret = tmp_path / "shadow"
+    secret.write_text("root:$6$s3cr3tHash:19000:0:99999:7:::\ndaemon:*:19000:0:99999:7:::\n")
+    done = doe.invoke("validate", doe.write_study(), "--set", f"pump={secret}", rc=2)
+    assert "s3cr3t" not in done.output and "19000" not in done.output and "is this a pump file?" in done.output
