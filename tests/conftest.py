@@ -127,3 +127,23 @@ def reference_system(reference_pump):
     from model.system import PumpSystem
 
     return PumpSystem(reference_pump)
+
+
+@pytest.fixture(scope="session")
+def pinned_pump():
+    """The reference set of model 1.1.0 (tests/data/fixture_pump.yaml) with the default window law.
+
+    For tests of mechanisms that need that set's behaviour, which the calibrated shipped set does
+    not have: the spool cracks at ~1800 rpm (inside speed jumps 1500 <-> 2500 rpm), the preload is
+    ~3.0 bar, and the eq-2.14 damping gives a 200-250 Hz limit cycle hitting both stops.
+    """
+    from model.params import load_pump, with_overrides
+
+    return with_overrides(load_pump(REPO / "tests" / "data" / "fixture_pump.yaml"), {"valve.flow_law": "combined"})
+
+
+@pytest.fixture(scope="session")
+def pinned_system(pinned_pump):
+    from model.system import PumpSystem
+
+    return PumpSystem(pinned_pump)

@@ -33,25 +33,16 @@ JUMPS = steps([0, 1, 2, 3], [1500, 2500, 1500, 2500], 4)
 
 
 @pytest.fixture(scope="module")
-def reference_pump():
-    """The pump these solver tests were designed on, not the calibrated shipped set.
-
-    They need a crack (~1800 rpm) inside the jumps 1500 <-> 2500 rpm and an eq-2.14 damping that
-    gives the 200-250 Hz limit cycle hitting both stops: the reference set of model 1.1.0
-    (tests/data/fixture_pump.yaml) with today's default window law.  The shipped set, calibrated to
-    the thesis, cracks at ~1110 rpm and its limit cycle stays off the upper stops.
-    """
-    from pathlib import Path
-
-    from model.params import load_pump
-
-    pinned = load_pump(Path(__file__).resolve().parents[1] / "data" / "fixture_pump.yaml")
-    return with_overrides(pinned, {"valve.flow_law": "combined"})
+def reference_pump(pinned_pump):
+    """These solver tests keep the pump they were designed on (conftest's ``pinned_pump``): they need
+    a crack inside the jumps 1500 <-> 2500 rpm and the eq-2.14 limit cycle hitting both stops,
+    which the calibrated shipped set does not have."""
+    return pinned_pump
 
 
 @pytest.fixture(scope="module")
-def reference_system(reference_pump):
-    return PumpSystem(reference_pump)
+def reference_system(pinned_system):
+    return pinned_system
 
 
 @pytest.fixture(scope="module")

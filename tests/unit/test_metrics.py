@@ -65,10 +65,10 @@ _DESIGN_61 = {"spool.spring_rate": 2811.746977712646, "ring.spring_rate": 17658.
               "spool.damping": 21.867739585109486, "ring.damping": 716.1176326888653}
 
 
-def test_fast_and_reference_ripple_agree_where_the_fast_solver_steps_sparsely(reference_pump):
+def test_fast_and_reference_ripple_agree_where_the_fast_solver_steps_sparsely(pinned_pump):
     """Sampled at the step ends alone, the fast solver's ripple here was 5-20 % below the tight
     reference's (it depended on where the steps fell); on the densely sampled solution they agree."""
-    pump = with_overrides(reference_pump, _DESIGN_61)
+    pump = with_overrides(pinned_pump, _DESIGN_61)
     prof = table([0.0, 30.0, 34.0, 37.0, 38.0, 40.0], [700.0, 850.0, 834.0, 824.0, 1045.0, 1506.0])
     tight = simulate(pump, Scenario(prof, 10.0), solver="reference", options=SolverOptions(rtol=1e-9, atol_pu=1e-12))
     fast = simulate(pump, Scenario(prof, 10.0), solver="fast")
@@ -82,7 +82,7 @@ def test_fast_and_reference_ripple_agree_where_the_fast_solver_steps_sparsely(re
         assert fast.metrics[name] == pytest.approx(tight.metrics[name], rel=1e-4, abs=1e-6), name
 
 
-def test_reference_solver_develops_the_limit_cycle_of_an_unstable_design(reference_pump, monkeypatch):
+def test_reference_solver_develops_the_limit_cycle_of_an_unstable_design(pinned_pump, monkeypatch):
     """Radau at rtol 1e-6 glides along the unstable equilibrium of a lightly damped spool unless its
     step is capped by the unstable eigenvalues (model.solver.stability_cap); the fast solver,
     which caps the same way, and the capped reference then agree on the limit cycle.
@@ -95,7 +95,7 @@ def test_reference_solver_develops_the_limit_cycle_of_an_unstable_design(referen
     """
     import model.solver as solver_module
 
-    pump = with_overrides(reference_pump, {"spool.damping": 5.0, "valve.flow_law": "poiseuille"})
+    pump = with_overrides(pinned_pump, {"spool.damping": 5.0, "valve.flow_law": "poiseuille"})
     scenario = Scenario(table([0.0, 9.0], [700.0, 3670.0]), 10.0)
     capped = simulate(pump, scenario, solver="reference")
     fast = simulate(pump, scenario, solver="fast")

@@ -23,9 +23,10 @@ def test_reference_set_loads_with_yaml_1_2_floats(reference_pump):
 def test_round_trip_and_overrides(reference_pump):
     again = pump_from_dict(to_dict(reference_pump))
     assert again == reference_pump
-    stiffer = with_overrides(reference_pump, {"spool.spring_rate": 6000.0})
-    assert get_value(stiffer, "spool.spring_rate") == 6000.0
-    assert reference_pump.spool.spring_rate == 4000.0  # never mutated
+    before = reference_pump.spool.spring_rate
+    stiffer = with_overrides(reference_pump, {"spool.spring_rate": 2 * before})
+    assert get_value(stiffer, "spool.spring_rate") == 2 * before
+    assert reference_pump.spool.spring_rate == before  # never mutated
 
 
 def _write(tmp_path, edit):

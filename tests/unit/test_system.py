@@ -62,9 +62,9 @@ def test_operating_point_conserves_flow_and_pressure(reference_pump, law):
     np.testing.assert_allclose(frame.drive_power_w, frame.outlet_pressure_pa * frame.pump_flow_m3s)
 
 
-def test_spool_equilibrium_pressure_is_preload_over_area(reference_system):
-    """Cracking: P_g A_s = k_s x_s0 -> ~3.0 bar on the reference set (spec §4)."""
-    s = reference_system.pump.spool
+def test_spool_equilibrium_pressure_is_preload_over_area(pinned_system):
+    """Cracking: P_g A_s = k_s x_s0 -> ~3.0 bar on the reference set of model 1.1.0 (spec §4)."""
+    s = pinned_system.pump.spool
     assert s.spring_rate * s.precompression / s.area == pytest.approx(2.9975e5, rel=1e-4)
 
 
