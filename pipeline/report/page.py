@@ -135,7 +135,7 @@ def _traces(study: rdata.StudyData) -> list:
         return [figs.bands("fig-bands", f"{study.manifest['study']['name']}: all runs", study.band_x[x],
                            study.bands, base, x, caption)]
     runs = study.ok_runs
-    if study.design == "one_at_a_time" and "varied" in runs:
+    if study.design == "one_at_a_time" and "varied" in runs and study.factors:
         out = []
         base = runs[runs["label"] == "base"]
         for factor in study.factors:

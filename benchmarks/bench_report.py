@@ -1,0 +1,93 @@
+"""Time and memory of ``vdop-doe analyze`` and ``vdop-doe report`` on a large study.
+
+Runs an N-run (default 4000) Latin hypercube on the 600 s dyno-like cycle with the fast solver
+(six control-side parameters, +-20 % of the reference pump's values) into a temporary folder,
+then, each in a fresh process, measured from outside: ``vdop-doe analyze`` (PRCC with bootstrap
+CIs and the convergence study) and ``vdop-doe report --no-analyze`` (every figure, the runs
+table), with their wall time and peak resident memory (sampled every 50 ms).  The numbers are
+absolute (there is no older implementation to compare with); run it on an idle machine.
+
+    python benchmarks/bench_report.py [--runs 4000] [--jobs 2] [--keep DIR]
+"""
+from __future__ import annotations
+
+import argparse
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import psutil
+import yaml
+
+REPO = Path(__file__).resolve().parents[1]
+KEYS = ("spool.spring_rate", "spool.precompression", "ring.spring_rate", "ring.precompression",
+        "orifice.diameter", "valve.hole_diameter")
+
+
+def study_yaml(folder: Path, runs: int, jobs: int) -> Path:
+    sys.path.insert(0, str(REPO))
+    from model.params import get_value, load_pump
+
+    pump_file = REPO / "configs" / "pumps" / "reference.yaml"
+    pump = load_pump(pump_file)
+    study = {
+        "name": "bench_report", "description": "benchmark: LHS on the dyno-like cycle (fast solver)",
+        "pump": str(pump_file),
+        "scenario": {"profile": {"kind": "table", "path": str(REPO / "configs" / "profiles" / "dyno_like_speed.csv")},
+                     "output_rate_hz": 10},
+        "factors": {k: {"range": [0.8 * get_value(pump, k), 1.2 * get_value(pump, k)]} for k in KEYS},
+        "design": {"name": "latin_hypercube", "samples": runs}, "seed": 4000, "jobs": jobs, "solver": "fast",
+    }
+    path = folder / "bench_report.yaml"
+    path.write_text(yaml.safe_dump(study, sort_keys=False))
+    return path
+
+
+def measured(args: list[str], cwd: Path) -> tuple[float, float, str]:
+    """(wall s, peak RSS MiB over the process tree, stdout) of ``vdop-doe ARGS``."""
+    t0 = time.perf_counter()
+    proc = subprocess.Popen([sys.executable, "-m", "pipeline.cli", *args], cwd=cwd, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+    ps = psutil.Process(proc.pid)
+    peak = 0
+    while proc.poll() is None:
+        try:
+            peak = max(peak, sum(p.memory_info().rss for p in [ps, *ps.children(recursive=True)]))
+        except psutil.Error:
+            pass
+        time.sleep(0.05)
+    wall = time.perf_counter() - t0
+    out = proc.stdout.read()
+    if proc.returncode:
+        raise SystemExit(f"vdop-doe {' '.join(args)} exited {proc.returncode}:\n{out[-2000:]}")
+    return wall, peak / 2 ** 20, out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--runs", type=int, default=4000)
+    parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument("--keep", type=Path, default=None, help="results folder to keep (default: a temporary one)")
+    args = parser.parse_args()
+    work = args.keep or Path(tempfile.mkdtemp(prefix="bench_report_"))
+    work.mkdir(parents=True, exist_ok=True)
+    try:
+        study = study_yaml(work, args.runs, args.jobs)
+        wall, _, _ = measured(["run", str(study), "--no-rrd", "--out", str(work / "results")], work)
+        print(f"run: {args.runs} runs in {wall:.1f} s")
+        folder = work / "results" / "bench_report"
+        for label, cmd in (("analyze", ["analyze", str(folder)]), ("report", ["report", str(folder), "--no-analyze"])):
+            wall, peak, _ = measured(cmd, work)
+            print(f"{label}: {wall:.1f} s, peak RSS {peak:.0f} MiB")
+        size = (folder / "report.html").stat().st_size / 2 ** 20
+        print(f"report.html: {size:.1f} MiB")
+    finally:
+        if args.keep is None:
+            shutil.rmtree(work, ignore_errors=True)
+
+
+if __name__ == "__main__":
+    main()
