@@ -811,7 +811,8 @@ def _fit(cal: Calibration, ev: Evaluator, starts, t0: float) -> FitResult:
         cost = 0.5 * float(np.sum(ev.residuals(u) ** 2))
         rows.append({"start": label, **{f"start {p.key}": p.value(a) for p, a in zip(cal.parameters, u0)},
                      **{p.key: p.value(a) for p, a in zip(cal.parameters, u)}, "cost": cost,
-                     "evaluations": int(fit.nfev), "status": int(fit.status), "message": str(fit.message)})
+                     "evaluations": int(fit.nfev), "status": int(fit.status), "message": str(fit.message),
+                     "flat_start": bool(fit.nfev <= 1 and not np.any(fit.grad))})
         if best is None or cost < best[0]:
             best = (cost, u)
     cost, u = best
@@ -832,6 +833,11 @@ def _fit(cal: Calibration, ev: Evaluator, starts, t0: float) -> FitResult:
         "bound_hit": "lower" if a <= BOUND_MARGIN else ("upper" if a >= 1 - BOUND_MARGIN else ""),
     } for p, a in zip(cal.parameters, u)])
     notes = []
+    stuck = [row["start"] for row in rows if row["flat_start"]]
+    if stuck:
+        notes.append(f"{len(stuck)} of {len(starts)} start(s) ({', '.join(stuck)}) began where no residual moves with "
+                     "the parameters (targets undefined or at a stop, e.g. no regulation) and stopped there; "
+                     "narrow the bounds or add starts")
     if rank < len(cal.parameters):
         notes.append(f"the Jacobian has rank {rank} < {len(cal.parameters)} parameters: not every fitted parameter "
                      "is locally identifiable from these targets")

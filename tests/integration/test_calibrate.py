@@ -188,3 +188,18 @@ def test_cli_exit_codes(doe):
     done = doe.invoke("calibrate", path, rc=2)
     assert "solver: got 'fastest'; allowed: reference, fast" in done.output
     assert not (doe.tmp_path / "results").exists()
+
+
+def test_a_start_without_any_gradient_is_reported(doe, tmp_path):
+    """Bounds where the spool never opens below 3000 rpm (preload 2-3x the file's, so the crack
+    pressure is 2-3x the plateau): the opening target is 0 at every start and moves with nothing."""
+    base = load_pump(doe.pump_file).spool.precompression
+    data = {**_base(doe), "parameters": {"spool.precompression": {"bounds": [2.0 * base, 3.0 * base]}},
+            "targets": [{"scenario": "steady", "series": "valve_opening_pu", "at_rpm": 3000, "value": 0.2,
+                         "unit": "pu"}], "fit": {"starts": 1}}
+    path = tmp_path / "flat.yaml"
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    result = calibrate(load_calibration(path), tmp_path / "results" / "flat")
+    assert result.starts["flat_start"].all()
+    assert any("2 of 2 start(s)" in note and "stopped there" in note for note in result.notes), result.notes
+    assert result.rank == 0
