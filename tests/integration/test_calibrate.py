@@ -19,6 +19,7 @@ import yaml
 from model.params import get_value, load_pump, with_overrides
 from model.profiles import ramp, steady
 from model.simulate import Scenario, simulate
+from model.system import PumpSystem
 from pipeline.calibrate import CalibrationError, calibrate, load_calibration, write_outputs
 
 # the "true" values: the pump file's times these factors; bounds x0.6 .. x1.6 of the file's values
@@ -191,10 +192,15 @@ def test_cli_exit_codes(doe):
 
 
 def test_a_start_without_any_gradient_is_reported(doe, tmp_path):
-    """Bounds where the spool never opens below 3000 rpm (preload 2-3x the file's, so the crack
-    pressure is 2-3x the plateau): the opening target is 0 at every start and moves with nothing."""
-    base = load_pump(doe.pump_file).spool.precompression
-    data = {**_base(doe), "parameters": {"spool.precompression": {"bounds": [2.0 * base, 3.0 * base]}},
+    """Bounds where the spool never opens at 3000 rpm: a crack pressure k x0 / A_s (eq 2.6 at rest)
+    above P_g at maximum eccentricity there (the gallery law at D(e_max) n), so the opening target is
+    0 at every start and moves with nothing."""
+    pump = load_pump(doe.pump_file)
+    system = PumpSystem(pump)
+    flow = float(system.displacement(pump.geometry.max_eccentricity)) * 3000.0 / 60.0
+    c0, c1 = pump.circuit.gallery_coefficients[:2]
+    x0 = (c0 + c1 * flow) * pump.spool.area / pump.spool.spring_rate        # crack pressure = P_g(3000 rpm)
+    data = {**_base(doe), "parameters": {"spool.precompression": {"bounds": [1.2 * x0, 1.5 * x0]}},
             "targets": [{"scenario": "steady", "series": "valve_opening_pu", "at_rpm": 3000, "value": 0.2,
                          "unit": "pu"}], "fit": {"starts": 1}}
     path = tmp_path / "flat.yaml"
