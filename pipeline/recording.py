@@ -51,6 +51,7 @@ __all__ = [
     "PANELS",
     "SIGNALS",
     "TIMELINE",
+    "SPEED_TIMELINE",
     "RecordingSummary",
     "RrdVerificationError",
     "RunSeries",
@@ -66,6 +67,9 @@ __all__ = [
 
 APPLICATION_ID = "vdop-doe"
 TIMELINE = "sim_time"
+# engine speed [rpm] as an integer sequence timeline, beside sim_time, for runs whose speed never
+# falls (ramps): the viewer then plots every signal against speed with one click on the timeline
+SPEED_TIMELINE = "engine_speed_rpm"
 TEXT_ENTITY = "/summary"
 LEGEND_MAX_RUNS = 12
 TABLE_MAX_ROWS = 500
@@ -424,14 +428,17 @@ def _log_run(
     check_timeseries(run.timeseries, run.run_id)
     part = entity_part(run.run_id)
     rows = decimation_indices(len(run.timeseries), max_samples)
-    times = rr.TimeColumn(TIMELINE, duration=time_ns(run.timeseries["time_s"].to_numpy()[rows]))
+    times = [rr.TimeColumn(TIMELINE, duration=time_ns(run.timeseries["time_s"].to_numpy()[rows]))]
+    speed = run.timeseries["engine_speed_rpm"].to_numpy()[rows]
+    if np.all(np.diff(speed) >= 0.0):   # a ramp: the thesis' P_g(n) view on its own timeline
+        times.append(rr.TimeColumn(SPEED_TIMELINE, sequence=np.rint(speed).astype(np.int64)))
     colour = colour_rgb(run.colour_key)
     for signal in SIGNALS:
         entity = f"/{signal.entity}/{part}"
         suffix, width = _SERIES_STYLE.get(signal.entity, ("", _DEFAULT_LINE_WIDTH))
         stream.log(entity, rr.SeriesLines(names=run.label + suffix, colors=colour, widths=width), static=True)
         values = display_values(run.timeseries, signal.column)[rows]
-        stream.send_columns(entity, indexes=[times], columns=rr.Scalars.columns(scalars=values))
+        stream.send_columns(entity, indexes=times, columns=rr.Scalars.columns(scalars=values))
     return len(rows) < len(run.timeseries)
 
 

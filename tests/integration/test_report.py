@@ -142,3 +142,36 @@ def test_failed_runs_appear_in_the_table_and_the_map(in_tmp):
     assert "failed 1." in page.text                       # the map's counts
     assert "Not available" in page.text                   # no sensitivity with a failed run, said why
     assert np.all([f in page.figures for f in ("fig-map", "fig-steady")])
+
+
+def _timelines(path: Path) -> dict[str, dict[str, np.ndarray]]:
+    """entity -> {timeline: values} of the temporal scalar chunks of an .rrd."""
+    from rerun.chunk import RrdReader
+
+    out: dict[str, dict[str, np.ndarray]] = {}
+    for chunk in RrdReader(path).stream():
+        batch = chunk.to_record_batch()
+        if chunk.is_static or "Scalars:scalars" not in batch.schema.names:
+            continue
+        out[chunk.entity_path] = {name: batch.column(name).cast("int64").to_numpy()
+                                  for name in ("sim_time", "engine_speed_rpm") if name in batch.schema.names}
+    return out
+
+
+def test_a_ramp_recording_has_an_engine_speed_timeline_and_a_cycle_has_not(in_tmp):
+    from pipeline.recording import entity_part
+
+    path = in_tmp.write_study("ramp.yaml", name="ramp", solver="fast", jobs=1)
+    assert runner.invoke(app, ["run", str(path)]).exit_code == 0
+    folder = in_tmp.tmp_path / "results" / "ramp"
+    series = pd.read_parquet(folder / "timeseries")
+    rid = series["run_id"].iloc[0]
+    lines = _timelines(folder / "study.rrd")[f"/gallery_pressure/{entity_part(rid)}"]
+    speed = series[series["run_id"] == rid].sort_values("time_s")["engine_speed_rpm"].to_numpy()
+    np.testing.assert_array_equal(lines["engine_speed_rpm"], np.rint(speed).astype(np.int64))
+    cycle = in_tmp.write_study("cycle.yaml", name="cycle", solver="fast", jobs=1, scenario={
+        "profile": {"kind": "steps", "times_s": [0, 1, 2], "speeds_rpm": [1500, 2500, 1500], "duration_s": 3},
+        "output_rate_hz": 10})
+    assert runner.invoke(app, ["run", str(cycle)]).exit_code == 0
+    lines = _timelines(in_tmp.tmp_path / "results" / "cycle" / "study.rrd")
+    assert lines and all("engine_speed_rpm" not in v for v in lines.values())   # speed falls: no such axis
