@@ -109,6 +109,10 @@ def _at_end(run: ShippedRun, row: pd.Series, column: str) -> float:
     return float(run.series(row["run_id"])[column].iloc[-1])
 
 
+def _onset_text(onset: float) -> str:
+    return "no onset" if math.isnan(onset) else f"onset {onset:.0f} rpm"
+
+
 def _verdict(ok: bool, why: str = "") -> tuple[str, str]:
     return ("agrees", "") if ok else ("differs", why)
 
@@ -265,7 +269,7 @@ def _spring_statements(run: ShippedRun) -> list[Statement]:
         on = _onset(rows[("spool.spring_rate", level)])
         out.append(Statement(f"3.11-x{level:g}", "3.11", f"spool spring x{level:g}: the pressure rises linearly, "
                              "no regulation", f"no onset below {RAMP_END_MARGIN:.0%} of {end_rpm:.0f} rpm",
-                             f"onset {_fmt(on, 4)} rpm, P_g({end_rpm:.0f}) = {p[('spool.spring_rate', level)]:.3f} pu",
+                             f"{_onset_text(on)}, P_g({end_rpm:.0f}) = {p[('spool.spring_rate', level)]:.3f} pu",
                              *_verdict(_no_regulation(on, end_rpm),
                                        "cannot by structure: x1.5 scales every spool pressure by 1.5, while P_g at "
                                        "e_max rises ~1.7x from 1800 to 3000 rpm, so it regulates before 3000 rpm "
@@ -301,7 +305,7 @@ def _orifice_statements(run: ShippedRun) -> list[Statement]:
                      f"{p[(j, 1.5)]:.3f} vs {p0:.3f} pu", *_verdict(p[(j, 1.5)] > p0)),
            Statement("3.13-x2", "3.13", "jet x2: the required orifice drop is not met, the pressure rises linearly "
                      "(regulation lost)", f"no onset below {RAMP_END_MARGIN:.0%} of {end_rpm:.0f} rpm",
-                     f"onset {_fmt(on[(j, 2.0)], 4)} rpm, P_g({end_rpm:.0f}) = {p[(j, 2.0)]:.3f} pu",
+                     f"{_onset_text(on[(j, 2.0)])}, P_g({end_rpm:.0f}) = {p[(j, 2.0)]:.3f} pu",
                      *_verdict(_no_regulation(on[(j, 2.0)], end_rpm),
                                "the fully open hole still passes enough flow for the ring's drop"))]
     v = "valve.hole_diameter"
