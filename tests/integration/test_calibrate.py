@@ -209,3 +209,23 @@ def test_a_start_without_any_gradient_is_reported(doe, tmp_path):
     assert result.starts["flat_start"].all()
     assert any("2 of 2 start(s)" in note and "stopped there" in note for note in result.notes), result.notes
     assert result.rank == 0
+
+
+def test_cli_calibrates_and_writes_the_pump_where_asked(doe, tmp_path, monkeypatch):
+    """One parameter, one static target made by the model at 1.05 x the file's ring preload."""
+    pump = load_pump(doe.pump_file)
+    truth = with_overrides(pump, {"ring.precompression": 1.05 * pump.ring.precompression})
+    p3000 = float(simulate(truth, Scenario(steady([3000.0]))).timeseries["gallery_pressure_pa"].iloc[0])
+    data = {**_base(doe), "parameters": {"ring.precompression": {"bounds": [0.7 * pump.ring.precompression,
+                                                                           1.4 * pump.ring.precompression]}},
+            "targets": [{"scenario": "steady", "series": "gallery_pressure_pa", "at_rpm": 3000,
+                         "value": p3000 / 1e3, "unit": "kPa"}], "fit": {"starts": 1}}
+    path = tmp_path / "one.yaml"
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    monkeypatch.chdir(tmp_path)
+    done = doe.invoke("calibrate", path, "--write-pump", "pumps/fitted.yaml", rc=0)
+    assert "ring.precompression = " in done.output and "report: " in done.output
+    fitted = load_pump(tmp_path / "pumps" / "fitted.yaml")
+    assert fitted.ring.precompression == pytest.approx(1.05 * pump.ring.precompression, rel=0.01)
+    assert "--write-pump pumps/fitted.yaml" in (tmp_path / "pumps" / "fitted.yaml").read_text().splitlines()[0]
+    assert (tmp_path / "results" / "bad" / "fit_report.md").is_file()
