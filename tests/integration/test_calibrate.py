@@ -10,6 +10,7 @@ fast solver keep it to a few hundred cheap runs.
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -229,3 +230,17 @@ def test_cli_calibrates_and_writes_the_pump_where_asked(doe, tmp_path, monkeypat
     assert fitted.ring.precompression == pytest.approx(1.05 * pump.ring.precompression, rel=0.01)
     assert "--write-pump pumps/fitted.yaml" in (tmp_path / "pumps" / "fitted.yaml").read_text().splitlines()[0]
     assert (tmp_path / "results" / "bad" / "fit_report.md").is_file()
+
+
+def test_the_shipped_reference_pump_meets_the_thesis_calibration(tmp_path):
+    """configs/calibration/thesis.yaml made configs/pumps/reference.yaml: at the pump file's values
+    every weighted residual is below 0.1 (the fit's are <= 0.08 in magnitude, docs/model.md; the
+    crack target, weight 0.1, is 24 % off) and the values lie within the file's bounds."""
+    from pipeline.calibrate import Evaluator
+
+    cal = load_calibration(Path(__file__).resolve().parents[2] / "configs" / "calibration" / "thesis.yaml")
+    values = {p.key: get_value(cal.pump, p.key) for p in cal.parameters}
+    assert all(p.lo <= values[p.key] <= p.hi for p in cal.parameters)
+    ev = Evaluator(cal, tmp_path / "results" / "thesis")
+    residuals = ev.residuals(ev.point(values))
+    assert np.all(np.abs(residuals) < 0.1), dict(zip([t.name for t in cal.targets], residuals))
