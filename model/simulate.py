@@ -127,14 +127,11 @@ def simulate(pump: Pump, scenario: Scenario, *, solver: str = "reference", optio
         crack = ("spool cracks open",) if pump.spool.overlap > 0 else ("spool leaves lower stop",)
         out["cracking_speed_rpm"] = _event_speed(traj, profile, crack)
         out["onset_speed_rpm"] = _event_speed(traj, profile, ("ring leaves lower stop",))
-        # a profile that starts above the cracking (onset) speed: the speed is below the profile's
-        # first one, not measurable here -- NaN with a flag and a message, not NaN alone
+        # a profile that starts above the cracking (onset) speed: the first opening lies below the
+        # profile's first speed -- a flag and a message, not NaN alone.  The speed stays that of the
+        # first opening the run does show (after the part came back to its stop), NaN if none.
         out["open_from_start"] = _free_at_start(traj, "spool")
         out["regulating_from_start"] = _free_at_start(traj, "ring")
-        if out["open_from_start"]:
-            out["cracking_speed_rpm"] = np.nan
-        if out["regulating_from_start"]:
-            out["onset_speed_rpm"] = np.nan
     message = (traj.message + _start_note(out, float(profile.speed(0.0)), "the valve is open", "the ring regulates")
                + _range_note(pump, float(np.max(profile.speeds_rpm))))
     wall = time.perf_counter() - wall0

@@ -16,7 +16,7 @@ import pytest
 
 from model import fast as fast_module
 from model.params import load_pump, with_overrides
-from model.profiles import ramp, steady, steps
+from model.profiles import ramp, steady, steps, table
 from model.simulate import Scenario, simulate
 from model.steady import ModelRangeWarning, characteristic
 from model.system import PumpSystem
@@ -109,6 +109,22 @@ def test_profile_starting_above_the_cracking_speed_says_open_from_start(referenc
     from_rest = simulate(reference_pump, Scenario(ramp(0, 3000, 10)), solver=solver)
     assert from_rest.metrics["open_from_start"] is False and from_rest.message == "ok"
     assert 0 < from_rest.metrics["cracking_speed_rpm"] < 2500
+
+
+@pytest.mark.parametrize("solver", SOLVERS)
+def test_a_run_open_from_the_start_reports_its_later_crack(reference_pump, solver):
+    """Open from the start, then slowed below the crack and sped up again: the flag says the first
+    opening was not seen, the cracking speed is that of the re-opening -- on the way up the spool
+    is held shut until P_g(Q_pump(e_max)) A_s = k_s x_s0 (Q_c = 0), so it equals that closed form."""
+    c0, c1 = reference_pump.circuit.gallery_coefficients[:2]
+    s = reference_pump.spool
+    d_max = float(PumpSystem(reference_pump).displacement(reference_pump.geometry.max_eccentricity))
+    crack = 60.0 * (s.spring_rate * s.precompression / s.area - c0) / c1 / (d_max * reference_pump.geometry.speed_ratio)
+    profile = table([0.0, 2.0, 6.0, 16.0], [2 * crack, 0.5 * crack, 0.5 * crack, 2 * crack])
+    result = simulate(reference_pump, Scenario(profile), solver=solver)
+    assert result.status == "ok" and result.metrics["open_from_start"] is True
+    assert "open from the start" in result.message
+    assert result.metrics["cracking_speed_rpm"] == pytest.approx(crack, rel=1e-6)
 
 
 def test_steady_speeds_above_the_cracking_speed_say_open_from_start(reference_pump):
