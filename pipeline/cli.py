@@ -153,6 +153,7 @@ def run(
     max_samples: MaxSamples = MAX_SAMPLES,
 ) -> None:
     """Run a study; finished runs are skipped, so an interrupted study resumes."""
+    _TERMINATED.clear()
     signal.signal(signal.SIGTERM, _on_sigterm)     # SIGTERM is Ctrl-C: summary, runs.parquet, exit 143
     study = _load(study_file, set_, expand=False, max_runs=max_runs, max_samples=max_samples)
     if jobs is not None and not (jobs >= 1 or jobs == -1):
