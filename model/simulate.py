@@ -103,8 +103,9 @@ def simulate(pump: Pump, scenario: Scenario, *, solver: str = "reference", optio
         frame = characteristic(system, scenario.profile.speeds_rpm)
         out = _steady_metrics(frame, system)
         out["wall_time_s"] = time.perf_counter() - wall0
-        message = "ok" + _start_note(out, float(np.min(scenario.profile.speeds_rpm)), "the valve is open",
-                                     "the ring regulates")
+        speeds = scenario.profile.speeds_rpm
+        message = ("ok" + _start_note(out, float(np.min(speeds)), "the valve is open", "the ring regulates",
+                                      "the lowest speed given") + _range_note(pump, float(np.max(speeds))))
         return SimulationResult(True, "ok", message, frame, out, wall_time_s=out["wall_time_s"])
     if solver not in SOLVERS:
         raise ValueError(f"solver: got {solver!r}; allowed: {', '.join(SOLVERS)}")
@@ -149,9 +150,10 @@ def _range_note(pump: Pump, top_speed_rpm: float) -> str:
             "(inlet filling): the results there are not valid")
 
 
-def _start_note(metrics: dict, first_speed_rpm: float, valve_text: str, ring_text: str) -> str:
+def _start_note(metrics: dict, first_speed_rpm: float, valve_text: str, ring_text: str,
+                first: str = "the first speed") -> str:
     """'; the valve is open from the start (...)' for the flags that are set, else ''."""
-    notes = [f"{text} from the start (it {what} below {first_speed_rpm:g} rpm, the first speed)"
+    notes = [f"{text} from the start (it {what} below {first_speed_rpm:g} rpm, {first})"
              for flag, text, what in (("open_from_start", valve_text, "cracks"),
                                       ("regulating_from_start", ring_text, "sets in"))
              if metrics.get(flag)]
