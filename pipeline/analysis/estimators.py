@@ -216,15 +216,24 @@ def _ranks(a: np.ndarray) -> np.ndarray:
 
 
 def _prcc_once(x: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """PRCC of each factor with each output column ``(k, columns)`` (ranks, then residuals)."""
+    """PRCC of each factor with each output column ``(k, columns)`` (ranks, then residuals).
+
+    From the definition rather than the inverse of the rank correlation matrix: an output that is
+    an exact monotone function of one factor (cracking speed of the spool preload) makes that
+    matrix singular, the residuals are still well defined (PRCC = +-1).
+    """
     rx, ry = _ranks(x), _ranks(y)
+    rx, ry = rx - rx.mean(axis=0), ry - ry.mean(axis=0)      # centred: the fits need no intercept
     n, k = rx.shape
     out = np.empty((k, ry.shape[1]))
-    ones = np.ones((n, 1))
+    gram = rx.T @ rx                                         # the factor ranks' normal equations, once
+    cross = rx.T @ ry
     for j in range(k):
-        others = np.hstack([ones, np.delete(rx, j, axis=1)])
-        coef, *_ = np.linalg.lstsq(others, np.column_stack([rx[:, j], ry]), rcond=None)
-        res = np.column_stack([rx[:, j], ry]) - others @ coef
+        o = [i for i in range(k) if i != j]
+        # least squares of (rank x_j, rank y) on the other factors' ranks, by the normal equations
+        coef = np.linalg.solve(gram[np.ix_(o, o)], np.column_stack([gram[o, j], cross[o]])) if o else \
+            np.zeros((0, 1 + ry.shape[1]))
+        res = np.column_stack([rx[:, j], ry]) - rx[:, o] @ coef
         rxj, rys = res[:, 0], res[:, 1:]
         with np.errstate(invalid="ignore", divide="ignore"):
             out[j] = (rxj @ rys) / np.sqrt((rxj @ rxj) * np.einsum("ij,ij->j", rys, rys))

@@ -307,23 +307,32 @@ def _usable(inputs: _Inputs, metric: str, y: np.ndarray, result: Analysis, *, ma
 
 def _sampled(inputs: _Inputs, method: Method, metrics: list[str], opts: AnalysisOptions, seed: int,
              result: Analysis) -> list[dict[str, Any]]:
-    rows: list[dict[str, Any]] = []
+    """Indices of every analysable metric; metrics defined on the same runs go through one
+    vectorised call (one column each: the same bootstrap draws, so the same numbers as one by one)."""
     given = method.name == "prcc"
+    groups: dict[bytes, tuple[np.ndarray, list[str], list[np.ndarray]]] = {}
     for metric in metrics:
         y = _outputs(inputs, metric)
         keep = _usable(inputs, metric, y, result, may_drop=given, drop=opts.drop_undefined)
         if keep is None:
             continue
-        n_runs = len(pd.unique(inputs.run_ids[keep]))
+        if given and keep.sum() < len(inputs.factors) + 3:
+            result.not_analysable[metric] = f"defined in only {int(keep.sum())} runs"
+            continue
+        group = groups.setdefault(keep.tobytes(), (keep, [], []))
+        group[1].append(metric)
+        group[2].append(y)
+    indexed: dict[str, list[dict[str, Any]]] = {}
+    for keep, names, ys in groups.values():
+        y = np.column_stack(ys)
         if given:
-            if keep.sum() < len(inputs.factors) + 3:
-                result.not_analysable[metric] = f"defined in only {int(keep.sum())} runs"
-                continue
-            indices = _prcc(inputs, y[keep][:, None], opts, seed, x=inputs.x[keep])
+            indices = _prcc(inputs, y[keep], opts, seed, x=inputs.x[keep])
         else:
-            indices = method.indices(inputs, y[:, None], opts, seed)
-        rows += _rows(metric, method.name, inputs.factors, indices, n_runs)
-    return rows
+            indices = method.indices(inputs, y, opts, seed)
+        n_runs = len(pd.unique(inputs.run_ids[keep]))
+        for col, metric in enumerate(names):
+            indexed[metric] = _rows(metric, method.name, inputs.factors, indices, n_runs, col)
+    return [row for metric in metrics for row in indexed.get(metric, [])]
 
 
 # ----------------------------------------------------------------------- level designs
@@ -411,24 +420,27 @@ def _convergence(inputs: _Inputs, method: Method, metrics: list[str], opts: Anal
     k = len(inputs.factors)
     min_size = max(method.min_size, k + 3 if method.name == "prcc" else 0)
     rows: list[dict[str, Any]] = []
-    for metric in metrics:
-        if metric in result.not_analysable:
-            continue
-        y_all = _outputs(inputs, metric)
-        for s in prefix_sizes(size, min_size):
-            y = y_all[: s * per]
-            keep = np.isfinite(y)
+    analysed = [m for m in metrics if m not in result.not_analysable]
+    y_all = np.column_stack([_outputs(inputs, m) for m in analysed]) if analysed else np.empty((0, 0))
+    for s in prefix_sizes(size, min_size) if analysed else []:
+        y = y_all[: s * per]
+        n_runs = len(pd.unique(inputs.run_ids[: s * per]))
+        # per prefix, the metrics defined (and varying) on the same runs share one call
+        groups: dict[bytes, tuple[np.ndarray, list[int]]] = {}
+        for col in range(y.shape[1]):
+            keep = np.isfinite(y[:, col])
+            if keep.sum() < (k + 3 if method.name == "prcc" else len(y)) or np.std(y[keep, col]) == 0.0:
+                continue
+            groups.setdefault(keep.tobytes(), (keep, []))[1].append(col)
+        for keep, cols in groups.values():
             if method.name == "prcc":
-                if keep.sum() < k + 3 or np.std(y[keep]) == 0.0:
-                    continue
-                indices = _prcc(inputs, y[keep][:, None], opts, seed, x=inputs.x[: s * per][keep])
+                indices = _prcc(inputs, y[keep][:, cols], opts, seed, x=inputs.x[: s * per][keep])
             else:
-                if np.std(y) == 0.0:
-                    continue
-                indices = method.indices(inputs, y[:, None], opts, seed)
-            for row in _rows(metric, method.name, inputs.factors, indices, len(pd.unique(inputs.run_ids[: s * per]))):
-                row["size"] = s
-                rows.append(row)
+                indices = method.indices(inputs, y[:, cols], opts, seed)
+            for i, col in enumerate(cols):
+                for row in _rows(analysed[col], method.name, inputs.factors, indices, n_runs, i):
+                    row["size"] = s
+                    rows.append(row)
     frame = pd.DataFrame(rows, columns=INDEX_COLUMNS + ["size"])
     return frame, _verdict(inputs, method, frame, size, per, opts, result)
 

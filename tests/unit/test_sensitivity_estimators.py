@@ -151,3 +151,11 @@ def test_resamples_without_variance_count_as_zero_as_in_salib():
     for name in ("S1", "ST"):
         np.testing.assert_allclose(ours[name].conf[:, 0], ref[name + "_conf"], atol=1e-10)
         assert np.isfinite(ours[name].conf).all()
+
+
+def test_prcc_of_an_exact_monotone_function_is_one_with_the_right_sign():
+    # y = f(x1) strictly increasing: the rank correlation matrix is singular, PRCC_1 = +1 exactly
+    rng = np.random.default_rng(6)
+    x = rng.uniform(0.0, 1.0, size=(50, 3))
+    out = est.prcc(x, np.column_stack([np.exp(x[:, 0]), -x[:, 0] ** 3]), resamples=20, seed=1)["prcc"]
+    np.testing.assert_allclose(out.value[0], [1.0, -1.0], atol=1e-12)
