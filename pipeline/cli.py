@@ -302,9 +302,6 @@ def view(
 ) -> None:
     """Open the study's Rerun recording (or one run's) in the viewer."""
     layout = _layout(folder)
-    profile = (((store.read_manifest(layout) or {}).get("study") or {}).get("scenario") or {}).get("profile")
-    if isinstance(profile, dict) and profile.get("kind") == "steady":
-        raise _fail(f"{layout.root}: no recording: a steady study has no time axis (see vdop-doe show {layout.root})")
     from . import recording  # imported here: rerun is slow to import and only this command needs it
     if run_id is None:
         path = layout.study_rrd

@@ -361,7 +361,7 @@ def properties_table(properties: Mapping[str, object]) -> pd.DataFrame:
     return pd.DataFrame(rows, columns=["name", "value"], dtype=object)
 
 
-def build_blueprint(*, text_title: str, show_legend: bool) -> rrb.Blueprint:
+def build_blueprint(*, text_title: str, show_legend: bool, timeline: str = TIMELINE) -> rrb.Blueprint:
     """The default blueprint: one time-series view per :data:`PANELS` entry plus a text panel.
 
     Every view shows the full simulated time range and shares the time axis with the others.
@@ -372,13 +372,15 @@ def build_blueprint(*, text_title: str, show_legend: bool) -> rrb.Blueprint:
         Title of the text panel (``"Runs"`` for a study, the run label for one run).
     show_legend : bool
         Show the plot legends (too crowded beyond about a dozen runs).
+    timeline : str
+        The time line the views follow: :data:`TIMELINE`, or :data:`SPEED_TIMELINE` for steady studies.
 
     Returns
     -------
     rerun.blueprint.Blueprint
     """
     full_range = rrb.VisibleTimeRange(
-        TIMELINE, start=rrb.TimeRangeBoundary.infinite(), end=rrb.TimeRangeBoundary.infinite()
+        timeline, start=rrb.TimeRangeBoundary.infinite(), end=rrb.TimeRangeBoundary.infinite()
     )
     views = [
         rrb.TimeSeriesView(
@@ -397,7 +399,7 @@ def build_blueprint(*, text_title: str, show_legend: bool) -> rrb.Blueprint:
         rrb.Grid(*views, grid_columns=2),
         rrb.BlueprintPanel(state="collapsed"),
         rrb.SelectionPanel(state="collapsed"),
-        rrb.TimePanel(state="collapsed", timeline=TIMELINE, play_state="following"),
+        rrb.TimePanel(state="collapsed", timeline=timeline, play_state="following"),
         auto_views=False,
     )
 
@@ -428,9 +430,11 @@ def _log_run(
     check_timeseries(run.timeseries, run.run_id)
     part = entity_part(run.run_id)
     rows = decimation_indices(len(run.timeseries), max_samples)
-    times = [rr.TimeColumn(TIMELINE, duration=time_ns(run.timeseries["time_s"].to_numpy()[rows]))]
+    time_s = run.timeseries["time_s"].to_numpy()[rows]
     speed = run.timeseries["engine_speed_rpm"].to_numpy()[rows]
-    if np.all(np.diff(speed) >= 0.0):   # a ramp: the thesis' P_g(n) view on its own timeline
+    # steady studies have no time (NaN): engine speed is their only axis
+    times = [rr.TimeColumn(TIMELINE, duration=time_ns(time_s))] if np.isfinite(time_s).all() else []
+    if not times or np.all(np.diff(speed) >= 0.0):   # and a ramp: the thesis' P_g(n) view, one click away
         times.append(rr.TimeColumn(SPEED_TIMELINE, sequence=np.rint(speed).astype(np.int64)))
     colour = colour_rgb(run.colour_key)
     for signal in SIGNALS:
@@ -440,6 +444,11 @@ def _log_run(
         values = display_values(run.timeseries, signal.column)[rows]
         stream.send_columns(entity, indexes=times, columns=rr.Scalars.columns(scalars=values))
     return len(rows) < len(run.timeseries)
+
+
+def timeline_of(timeseries: pd.DataFrame) -> str:
+    """:data:`TIMELINE`, or :data:`SPEED_TIMELINE` for a steady characteristic (no time)."""
+    return TIMELINE if np.isfinite(timeseries["time_s"].to_numpy()).all() else SPEED_TIMELINE
 
 
 def _log_text(stream: rr.RecordingStream, markdown: str) -> None:
@@ -595,7 +604,7 @@ def write_run_recording(
         path,
         application_id=application_id,
         recording_id=str(run_id),
-        blueprint=build_blueprint(text_title=label, show_legend=True),
+        blueprint=build_blueprint(text_title=label, show_legend=True, timeline=timeline_of(timeseries)),
         log=log,
     )
     return path
@@ -611,6 +620,7 @@ def write_study_recording(
     max_runs: int = 200,
     decimate_to: int | None = None,
     application_id: str = APPLICATION_ID,
+    timeline: str = TIMELINE,
 ) -> RecordingSummary:
     """Write many runs overlaid into ONE ``.rrd`` with the default blueprint.
 
@@ -643,6 +653,8 @@ def write_study_recording(
         Samples per series when decimating; ``None`` to truncate at ``max_runs`` instead.
     application_id : str
         Rerun application id.
+    timeline : str
+        The time line of the views (:data:`SPEED_TIMELINE` for steady studies).
 
     Returns
     -------
@@ -688,7 +700,7 @@ def write_study_recording(
         path,
         application_id=application_id,
         recording_id=study_name,
-        blueprint=build_blueprint(text_title="Runs", show_legend=show_legend),
+        blueprint=build_blueprint(text_title="Runs", show_legend=show_legend, timeline=timeline),
         log=log,
     )
 
@@ -800,7 +812,8 @@ class ViewerError(OSError):
 
 
 def read_series(path: str | Path) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-    """Read an .rrd back: temporal scalars per entity as (sim_time [ns], value in display units).
+    """Read an .rrd back: temporal scalars per entity as (sim_time [ns], value in display units);
+    for a steady study (no sim_time) as (engine speed [rpm], value).
 
     The Parquet store stays the primary copy; this is for checks and for scripts that want the
     recorded curves without the viewer.
@@ -814,7 +827,8 @@ def read_series(path: str | Path) -> dict[str, tuple[np.ndarray, np.ndarray]]:
         batch = chunk.to_record_batch()
         if chunk.is_static or "Scalars:scalars" not in batch.schema.names:
             continue
-        times = batch.column(TIMELINE).cast("int64").to_numpy()
+        timeline = TIMELINE if TIMELINE in batch.schema.names else SPEED_TIMELINE   # steady: speed only
+        times = batch.column(timeline).cast("int64").to_numpy()
         values = np.array([v[0] for v in batch.column("Scalars:scalars").to_pylist()], dtype=np.float64)
         parts[chunk.entity_path].append((times, values))
     out = {}

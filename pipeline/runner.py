@@ -40,8 +40,6 @@ __all__ = ["RunTask", "RunOutcome", "StudyOutcome", "BACKENDS", "Prestart", "pro
            "run_study", "write_study_overview", "RRD_PER_RUN_MAX", "STATUS_INVALID"]
 
 STATUS_INVALID = "invalid"
-STEADY_NO_RECORDING = ("no recordings: a steady study has no time axis; its characteristic (one row per speed, "
-                       "column engine_speed_rpm) is in timeseries/ and runs.parquet")
 RRD_PER_RUN_MAX = 50            # studies up to this size get one .rrd per run by default
 _KEEP_ON_FAILURE = ("solver_steps", "solver_nfev", "wall_time_s")   # facts about the attempt itself
 
@@ -385,9 +383,6 @@ def run_study(study: Study, layout: StudyLayout, *, jobs: int | None = None, for
     all_cases = study.run_cases()
     cases = unique_cases(all_cases)
     jobs = jobs if jobs is not None else study.jobs
-    steady_note = None
-    if recordings and isinstance(study.profile, SteadySpeeds):     # no time axis: nothing to record honestly
-        recordings, steady_note = False, STEADY_NO_RECORDING
     per_run = rrd_per_run if rrd_per_run is not None else study.rrd_per_run
     per_run = recordings and (per_run if per_run is not None else len(cases) <= RRD_PER_RUN_MAX)
     with store.study_lock(layout):
@@ -426,8 +421,6 @@ def run_study(study: Study, layout: StudyLayout, *, jobs: int | None = None, for
             outcome.interrupted = True
         finally:
             _finish(study, layout, cases, outcome, complete, manifest, t0)
-        if steady_note:
-            outcome.notes.append(steady_note)
         if complete and recordings:  # rebuilt every time: cheap (<= max_runs runs) and never stale
             outcome.notes.append(write_study_overview(study, layout, cases, outcome.table, overview))
     return outcome
@@ -564,7 +557,8 @@ def write_study_overview(study: Study, layout: StudyLayout, cases: list[RunCase]
         layout.study_rrd, study_name=study.name, runs=runs(), run_table=table,
         properties={"design": study.design, "seed": study.seed, "factors": ", ".join(factor_keys),
                     "pump": study.pump_path.name},
-        max_runs=options.max_runs, decimate_to=options.decimate_to)
+        max_runs=options.max_runs, decimate_to=options.decimate_to,
+        timeline=recording.SPEED_TIMELINE if isinstance(study.profile, SteadySpeeds) else recording.TIMELINE)
     note = f"{layout.study_rrd.name}: {summary.note}"
     if broken:
         note += (f"\n{len(broken)} run(s) with a corrupted stored time series left out and removed "

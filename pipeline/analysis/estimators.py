@@ -20,6 +20,7 @@ Where an output has no variance the indices are undefined and returned as NaN (S
 """
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -256,7 +257,9 @@ def prcc(x, y, *, resamples: int = 1000, conf_level: float = 0.95, seed: int = 0
     value = _prcc_once(x, y)
     draws = np.random.default_rng(seed).integers(n, size=(resamples, n))
     boot = np.stack([_prcc_once(x[d], y[d]) for d in draws])
-    conf = z_value(conf_level) * np.nanstd(boot, axis=0, ddof=1)
+    with warnings.catch_warnings():   # a rare 0/1 output can be constant in every resample: NaN
+        warnings.simplefilter("ignore", RuntimeWarning)
+        conf = z_value(conf_level) * np.nanstd(boot, axis=0, ddof=1)
     return {"prcc": Indices(value, conf)}
 
 

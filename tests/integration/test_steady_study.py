@@ -1,5 +1,6 @@
-"""Steady studies (issue 12): no time axis, so no recording is written and none is claimed; the
-characteristic is stored one row per speed.  Expected values: the speeds the study asks for.
+"""Steady studies: no time axis, so their recordings are indexed by engine speed alone (the
+``engine_speed_rpm`` timeline: the thesis' P_g(n) view) and the characteristic is stored one row
+per speed.  Expected values: the speeds the study asks for and the stored series.
 """
 from __future__ import annotations
 
@@ -8,8 +9,10 @@ import warnings
 import numpy as np
 import pandas as pd
 
+from pipeline.recording import entity_part, read_series
 
-def test_a_steady_study_writes_and_claims_no_recording(doe, monkeypatch):
+
+def test_a_steady_study_records_its_characteristic_against_engine_speed(doe, monkeypatch):
     monkeypatch.chdir(doe.tmp_path)
     monkeypatch.delenv("DISPLAY", raising=False)
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
@@ -18,12 +21,16 @@ def test_a_steady_study_writes_and_claims_no_recording(doe, monkeypatch):
         warnings.simplefilter("always")
         done = doe.invoke("run", path, "--jobs", "1", rc=0)
     assert not [w for w in caught if issubclass(w.category, (RuntimeWarning, UserWarning))], caught
-    assert "no recordings: a steady study has no time axis" in done.output
-    assert "in the recording" not in done.output
+    assert "3 runs in the recording" in done.output
     folder = doe.tmp_path / "results" / "small"
-    assert not (folder / "study.rrd").exists() and not (folder / "recordings").exists()
     series = pd.read_parquet(folder / "timeseries")
-    for _, run in series.groupby("run_id"):
+    recorded = read_series(folder / "study.rrd")
+    for run_id, run in series.groupby("run_id"):
         assert np.array_equal(run["engine_speed_rpm"].to_numpy(), [1000.0, 2000.0, 3000.0])
-    refused = doe.invoke("view", folder, rc=2)
-    assert "a steady study has no time axis" in refused.output and "Opened" not in refused.output
+        speeds, bar = recorded[f"/gallery_pressure/{entity_part(run_id)}"]
+        np.testing.assert_array_equal(speeds, [1000, 2000, 3000])
+        np.testing.assert_allclose(bar, run["gallery_pressure_pa"].to_numpy() * 1e-5, rtol=1e-12)
+    per_run = sorted((folder / "recordings").glob("*.rrd"))
+    assert len(per_run) == 3
+    speeds, _ = read_series(per_run[0])[f"/gallery_pressure/{entity_part(per_run[0].stem)}"]
+    np.testing.assert_array_equal(speeds, [1000, 2000, 3000])
