@@ -47,6 +47,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import re
 import time
 from dataclasses import dataclass, field
@@ -668,8 +669,8 @@ class Evaluator:
             todo = plan(batch, records, timeout_s=study.timeout_s)
             if todo:
                 scen = Scenario(study.profile, study.output_rate_hz)
-                tasks = [RunTask(rc, scen, study.solver, study.solver_options, study.timeout_s, None, layout, False)
-                         for rc in todo]
+                tasks = [RunTask(rc, scen, study.solver, study.solver_options, study.timeout_s, None, layout, False,
+                                 os.getpid()) for rc in todo]     # workers exit when this process is gone
                 runs = BACKENDS[self.backend](tasks, self.jobs) if self.backend != "inline" else map(execute, tasks)
                 for _ in runs:
                     self.runs_executed += 1
