@@ -65,7 +65,7 @@ from model.profiles import ProfileError, SteadySpeeds, profile_from_dict
 from model.system import OUTPUT_UNITS
 
 from . import store
-from .study import (MEASURED_COLUMNS, SAFE_NAME, Study, StudyError, _did_you_mean, _is_number, _resolve,
+from .study import (MEASURED_COLUMNS, SAFE_NAME, ScalarChecks, Study, StudyError, _did_you_mean, _is_number, _resolve,
                     read_study_yaml)
 
 __all__ = ["CalibrationError", "Calibration", "Parameter", "Target", "FitResult", "load_calibration",
@@ -214,7 +214,8 @@ def load_calibration(path: str | Path) -> Calibration:
     return _Loader(source.resolve(), data).calibration()
 
 
-class _Loader:
+class _Loader(ScalarChecks):
+    default_solver = DEFAULT_SOLVER     # calibration runs many points: the fast solver
     def __init__(self, source: Path, data: dict[str, Any]):
         self.source, self.data = source, data
 
@@ -520,24 +521,6 @@ class _Loader:
                                            "allowed: starts >= 1 or include_base true")
         return out
 
-    def _int(self, key: str, default: int, lo: int) -> int:
-        value = self.data.get(key, default)
-        if isinstance(value, bool) or not isinstance(value, int) or value < lo:
-            raise self.error(key, f"got {value!r}; allowed: an integer >= {lo}")
-        return value
-
-    def _jobs(self) -> int:
-        value = self.data.get("jobs", 1)
-        if isinstance(value, bool) or not isinstance(value, int) or not (value >= 1 or value == -1):
-            raise self.error("jobs", f"got {value!r}; allowed: an integer >= 1, or -1 for all cores")
-        return value
-
-    def _solver(self) -> str:
-        from model.simulate import SOLVERS
-        value = self.data.get("solver", DEFAULT_SOLVER)
-        if value not in SOLVERS:
-            raise self.error("solver", f"got {value!r}; allowed: {', '.join(SOLVERS)}" + _did_you_mean(value, SOLVERS))
-        return value
 
     def _solver_options(self) -> dict[str, Any]:
         from .study import _solver_option_names

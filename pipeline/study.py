@@ -224,7 +224,34 @@ def check_runs(study: Study) -> None:
     _Loader(study.source, study.raw).check_runs(study)
 
 
-class _Loader:
+class ScalarChecks:
+    """The scalar keys every file kind shares (jobs, solver, integers), for a loader with ``data``
+    and ``error(key, message)`` (the study loader here, the calibration loader)."""
+
+    default_solver = DEFAULT_SOLVER
+
+    def _int(self, key: str, default: int, lo: int) -> int:
+        value = self.data.get(key, default)
+        if isinstance(value, bool) or not isinstance(value, int) or value < lo:
+            raise self.error(key, f"got {value!r}; allowed: an integer >= {lo}")
+        return value
+
+    def _jobs(self) -> int:
+        value = self.data.get("jobs", 1)
+        if isinstance(value, bool) or not isinstance(value, int) or not (value >= 1 or value == -1):
+            raise self.error("jobs", f"got {value!r}; allowed: an integer >= 1, or -1 for all cores")
+        return value
+
+    def _solver(self) -> str:
+        value = self.data.get("solver", self.default_solver)
+        known = _known_solvers()
+        if not isinstance(value, str) or (known and value not in known):
+            allowed = ", ".join(known) if known else "a solver name such as 'reference'"
+            raise self.error("solver", f"got {value!r}; allowed: {allowed}" + _did_you_mean(value, known or ()))
+        return value
+
+
+class _Loader(ScalarChecks):
     """Validates one study mapping section by section."""
 
     def __init__(self, source: Path, data: dict[str, Any], max_runs: int = MAX_RUNS, max_samples: int = MAX_SAMPLES):
@@ -472,27 +499,7 @@ class _Loader:
                                          f"0 .. {duration:g} s; allowed: times within the profile")
         return path, out
 
-    # -- scalars ----------------------------------------------------------------------------
-
-    def _int(self, key: str, default: int, lo: int) -> int:
-        value = self.data.get(key, default)
-        if isinstance(value, bool) or not isinstance(value, int) or value < lo:
-            raise self.error(key, f"got {value!r}; allowed: an integer >= {lo}")
-        return value
-
-    def _jobs(self) -> int:
-        value = self.data.get("jobs", 1)
-        if isinstance(value, bool) or not isinstance(value, int) or not (value >= 1 or value == -1):
-            raise self.error("jobs", f"got {value!r}; allowed: an integer >= 1, or -1 for all cores")
-        return value
-
-    def _solver(self) -> str:
-        value = self.data.get("solver", DEFAULT_SOLVER)
-        known = _known_solvers()
-        if not isinstance(value, str) or (known and value not in known):
-            allowed = ", ".join(known) if known else "a solver name such as 'reference'"
-            raise self.error("solver", f"got {value!r}; allowed: {allowed}" + _did_you_mean(value, known or ()))
-        return value
+    # -- scalars: ScalarChecks ---------------------------------------------------------------
 
     def _solver_options(self) -> dict[str, Any]:
         value = self.data.get("solver_options", {}) or {}
