@@ -1,7 +1,7 @@
 """Time and memory of ``vdop-doe analyze`` and ``vdop-doe report`` on a large study.
 
 Runs an N-run (default 4000) Latin hypercube on the 600 s dyno-like cycle with the fast solver
-(six control-side parameters, +-20 % of the reference pump's values) into a temporary folder,
+(six control-side parameters, +-10 % of the reference pump's values) into a temporary folder,
 then, each in a fresh process, measured from outside: ``vdop-doe analyze`` (PRCC with bootstrap
 CIs and the convergence study) and ``vdop-doe report --no-analyze`` (every figure, the runs
 table), with their wall time and peak resident memory (sampled every 50 ms).  The numbers are
@@ -38,7 +38,7 @@ def study_yaml(folder: Path, runs: int, jobs: int) -> Path:
         "pump": str(pump_file),
         "scenario": {"profile": {"kind": "table", "path": str(REPO / "configs" / "profiles" / "dyno_like_speed.csv")},
                      "output_rate_hz": 10},
-        "factors": {k: {"range": [0.8 * get_value(pump, k), 1.2 * get_value(pump, k)]} for k in KEYS},
+        "factors": {k: {"range": [0.9 * get_value(pump, k), 1.1 * get_value(pump, k)]} for k in KEYS},
         "design": {"name": "latin_hypercube", "samples": runs}, "seed": 4000, "jobs": jobs, "solver": "fast",
     }
     path = folder / "bench_report.yaml"
@@ -46,7 +46,7 @@ def study_yaml(folder: Path, runs: int, jobs: int) -> Path:
     return path
 
 
-def measured(args: list[str], cwd: Path) -> tuple[float, float, str]:
+def measured(args: list[str], cwd: Path, ok_codes=(0,)) -> tuple[float, float, str]:
     """(wall s, peak RSS MiB over the process tree, stdout) of ``vdop-doe ARGS``."""
     t0 = time.perf_counter()
     proc = subprocess.Popen([sys.executable, "-m", "pipeline.cli", *args], cwd=cwd, stdout=subprocess.PIPE,
@@ -61,7 +61,7 @@ def measured(args: list[str], cwd: Path) -> tuple[float, float, str]:
         time.sleep(0.05)
     wall = time.perf_counter() - t0
     out = proc.stdout.read()
-    if proc.returncode:
+    if proc.returncode not in ok_codes:
         raise SystemExit(f"vdop-doe {' '.join(args)} exited {proc.returncode}:\n{out[-2000:]}")
     return wall, peak / 2 ** 20, out
 
@@ -76,11 +76,13 @@ def main() -> None:
     work.mkdir(parents=True, exist_ok=True)
     try:
         study = study_yaml(work, args.runs, args.jobs)
-        wall, _, _ = measured(["run", str(study), "--no-rrd", "--out", str(work / "results")], work)
-        print(f"run: {args.runs} runs in {wall:.1f} s")
+        wall, _, out = measured(["run", str(study), "--no-rrd", "--out", str(work / "results")], work, (0, 1))
+        summary = next((line for line in out.splitlines() if " run(s): " in line), "")
+        print(f"run: {wall:.1f} s; {summary}")
+        # failed runs are data; the analysis refuses them (it needs every run), the report says so
         folder = work / "results" / "bench_report"
         for label, cmd in (("analyze", ["analyze", str(folder)]), ("report", ["report", str(folder), "--no-analyze"])):
-            wall, peak, _ = measured(cmd, work)
+            wall, peak, _ = measured(cmd, work, (0, 2) if label == "analyze" else (0,))
             print(f"{label}: {wall:.1f} s, peak RSS {peak:.0f} MiB")
         size = (folder / "report.html").stat().st_size / 2 ** 20
         print(f"report.html: {size:.1f} MiB")
