@@ -63,7 +63,7 @@ def displacement_integrated(eccentricity_m, geom: Geometry, n_steps: int = 400):
 
     The chamber is largest with its mid-line on the eccentricity direction and smallest opposite;
     the difference is what each chamber delivers per revolution (the thesis' "subtract the
-    portion carried back", replacing eq 2.5; see model-spec §2).
+    portion carried back", replacing eq 2.5; see docs/model.md, "Equations").
     """
     e = np.atleast_1d(np.asarray(eccentricity_m, dtype=float))
     a_max = chamber_area(0.0, e[:, None], geom, n_steps)
@@ -73,7 +73,7 @@ def displacement_integrated(eccentricity_m, geom: Geometry, n_steps: int = 400):
 
 
 def displacement_closed_form(eccentricity_m, geom: Geometry):
-    """D = 2 z e H [2 R sin(pi/z) - t cos(pi/z)] [m3/rev] (first order in e/R; model-spec §2)."""
+    """D = 2 z e H [2 R sin(pi/z) - t cos(pi/z)] [m3/rev] (first order in e/R; docs/model.md, "Equations")."""
     z = geom.vanes
     return 2.0 * z * np.asarray(eccentricity_m) * geom.height * (
         2.0 * geom.ring_radius * np.sin(np.pi / z) - geom.vane_thickness * np.cos(np.pi / z))
@@ -91,5 +91,5 @@ class DisplacementTable:
 
 
 def pump_flow(displacement_m3, engine_speed_rpm, speed_ratio: float = 1.0, volumetric_efficiency=1.0):
-    """Q_pump = eta_v D n_pump / 60 [m3/s] with n_pump = speed_ratio n_engine (model-spec §2)."""
+    """Q_pump = eta_v D n_pump / 60 [m3/s] with n_pump = speed_ratio n_engine (docs/model.md, "Equations")."""
     return volumetric_efficiency * displacement_m3 * speed_ratio * np.asarray(engine_speed_rpm) / 60.0

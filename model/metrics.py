@@ -1,4 +1,4 @@
-"""Per-run KPIs from a simulated trajectory (model-spec §7).
+"""Per-run KPIs from a simulated trajectory (docs/model.md, "Outputs and metrics").
 
 Regulation means the control ring is off its maximum-eccentricity stop (x_r > 0).  Ripple,
 extremes and oscillation are judged on the continuous solution sampled densely: the output grid

@@ -1,7 +1,8 @@
 """Pump parameters: frozen, typed dataclasses per component, checked on creation.
 
-A pump file (``configs/pumps/*.yaml``) has one section per component with the keys of
-``model-spec.md`` §4, all values in SI.  :func:`load_pump` reads one safely (numbers such as
+A pump file (``configs/pumps/*.yaml``) has one section per component (the reference set and where
+its values come from: ``docs/model.md``, "Calibration to the thesis"), all values in SI.
+:func:`load_pump` reads one safely (numbers such as
 ``4.566e8`` that YAML 1.1 leaves as strings are converted and validated explicitly) and every
 problem is reported as one :class:`ParameterError` naming the file, the dotted key, the value
 and what is allowed.  Variations are made with :func:`with_overrides`, never by mutation.
@@ -132,7 +133,7 @@ class Geometry(_Checked):
 
 @dataclass(frozen=True, kw_only=True)
 class Oil(_Checked):
-    """Oil properties; with ``temperature_c`` set, nu(T) by Walther and rho(T) (model-spec §5).
+    """Oil properties; with ``temperature_c`` set, nu(T) by Walther and rho(T) (docs/model.md, "Equations").
 
     Walther / ASTM D341: log10 log10(nu + 0.7) = A - B log10(T), nu in cSt, T in K (5W-30:
     A = 7.9999, B = 3.1077).  rho(T) = rho_15 (1 - 6.5e-4 (T - 15)) from ``density_15c``.  Give

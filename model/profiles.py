@@ -1,4 +1,4 @@
-"""Engine speed scenarios (model-spec §6): ramp, steps, table and steady.
+"""Engine speed scenarios (docs/model.md, "Scenarios"): ramp, steps, table and steady.
 
 Every time profile is piecewise linear in time: ``times_s``/``speeds_rpm`` knots with linear
 interpolation (a step is two knots at the same time).  The solver restarts at every knot, so the

@@ -1,6 +1,6 @@
 """Reference integration of the coupled spool/ring system with end stops and profile knots.
 
-The stops are the thesis' saturated integrators (model-spec §2), implemented by mode switching:
+The stops are the thesis' saturated integrators (docs/model.md, "Equations"), implemented by mode switching:
 a body is either *free* (both its states integrate) or *held* at a stop (position fixed, velocity
 zero).  A free body that reaches a stop is stopped there (its velocity is set to zero) and is held
 while its static force pushes into the stop; a held body is released the instant that force

@@ -3,7 +3,7 @@
 State ``y = [x_s, v_s, x_r, v_r]``: spool position/velocity and ring position/velocity [m, m/s].
 Given the engine speed and the two positions, every other variable follows algebraically
 (:meth:`PumpSystem.operating_point`); the control flow that leaves through the spool hole is
-taken out of the engine flow (model-spec §2) and that small loop is solved by Newton's method.
+taken out of the engine flow (docs/model.md, "Equations") and that small loop is solved by Newton's method.
 """
 from __future__ import annotations
 
@@ -44,7 +44,7 @@ class OperatingPoint:
 
     @property
     def drive_power_w(self):
-        """Hydraulic drive power P1 Q_pump [W] (model-spec §5)."""
+        """Hydraulic drive power P1 Q_pump [W] (docs/model.md, "Equations")."""
         return self.outlet_pressure_pa * self.pump_flow_m3s
 
 

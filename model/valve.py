@@ -26,7 +26,7 @@ def spool_force(gallery_pressure_pa, spool_position_m, spool_velocity_ms, pump: 
 
 
 def valve_opening(spool_position_m, overlap_m, hole_diameter_m):
-    """Uncovered height of the hole h = clip(x_s - overlap, 0, d_h) [m] (model-spec §2)."""
+    """Uncovered height of the hole h = clip(x_s - overlap, 0, d_h) [m] (docs/model.md, "Equations")."""
     return np.clip(np.asarray(spool_position_m, dtype=float) - overlap_m, 0.0, hole_diameter_m)
 
 
@@ -64,7 +64,7 @@ def wuest_discharge_coefficient(reynolds, delta: float = 0.2, cap: float = VON_M
 
 
 def restrictor_flow(orifice_dp_pa, discharge_coefficient, pump: Pump):
-    """Q = C_d A_o sqrt(2 dP / rho) [m3/s] (eq 2.11 in its standard form; model-spec §2)."""
+    """Q = C_d A_o sqrt(2 dP / rho) [m3/s] (eq 2.11 in its standard form; docs/model.md, "Equations")."""
     return discharge_coefficient * pump.orifice.area * np.sqrt(
         2.0 * np.maximum(np.asarray(orifice_dp_pa), 0.0) / pump.oil.density_kgm3)
 

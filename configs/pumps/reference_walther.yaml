@@ -1,5 +1,5 @@
 name: reference_walther
-description: The reference pump with oil properties from temperature (Walther 5W-30, model-spec §5); 110 C reproduces reference.yaml
+description: The reference pump with oil properties from temperature (Walther 5W-30, docs/model.md, "Equations"); 110 C reproduces reference.yaml
 geometry: {ring_radius: 0.028, rotor_radius: 0.024, height: 0.020, vanes: 7,
            vane_thickness: 0.0018, max_eccentricity: 0.0038, speed_ratio: 1.0}
 oil: {temperature_c: 110.0, density_15c: 850.0, bulk_modulus: 1.0e9}   # nu(T) Walther 5W-30, rho(T) linear

@@ -17,7 +17,7 @@ ramp 700 -> 4000 rpm in 600 s.  Factors, as multipliers of the reference value:
 * x0.5 .. x1.5, uniform: ``spool.spring_rate``, ``ring.spring_rate`` (precompressions fixed),
   ``ring.pilot_area``, ``spool.diameter``, ``orifice.diameter``, ``valve.hole_diameter``;
 * x0.15 .. x1.5, log-uniform: ``spool.damping``, ``ring.damping`` -- extended below -50 % so that
-  part of the sample develops the 200-250 Hz limit cycle of model-spec §3 (about a fifth of the
+  part of the sample develops the 200-250 Hz limit cycle of docs/model.md, "Known behaviour of the reference set" (about a fifth of the
   runs).
 
 **Reference**: ``model.simulate.simulate(pump, Scenario(profile), solver="reference",

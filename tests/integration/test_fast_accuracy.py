@@ -7,7 +7,7 @@ Where the expected values come from: ``tests/data/fast_reference.npz``, written 
 reference set of model 1.1.0, Poiseuille window law, pinned so that the fixture keeps testing the
 fast solver on the pump it was made with) and a 100-point Latin hypercube around it
 (springs, areas, diameters x0.5..1.5; damping x0.15..1.5 so that about a fifth of the runs develop
-the 200-250 Hz limit cycle of model-spec §3), each on the dyno-like cycle and on the thesis ramp
+the 200-250 Hz limit cycle of docs/model.md, "Known behaviour of the reference set"), each on the dyno-like cycle and on the thesis ramp
 700 -> 4000 rpm in 600 s: 202 runs.  Three runs are recomputed live on a 60 s excerpt, so the
 fixture cannot go stale silently; its provenance (model version, pump hash, profiles, physics
 fingerprint) is checked too.  The fast solver runs with its defaults (``solver="fast"``, no

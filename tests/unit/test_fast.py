@@ -4,7 +4,7 @@ Where the expected values come from: numpy/LAPACK for the small linear algebra a
 eigenvalues; the vectorised :meth:`PumpSystem.operating_point` for the compiled kernels (the same
 equations, so agreement to rounding); the reference solver (:func:`model.solver.integrate` at
 rtol 1e-9, an independent scipy implementation of the same stop semantics) for the event
-sequence and the trajectory; the definition of a saturated integrator (model-spec §2) for what a
+sequence and the trajectory; the definition of a saturated integrator (docs/model.md, "Equations") for what a
 held body does.  The run-by-run accuracy over a whole sample is in
 ``tests/integration/test_fast_accuracy.py``.
 """
@@ -62,7 +62,7 @@ def fast_profile_path():
 
 
 def thesis_damping(pump):
-    """b_s and b_r from eq 2.14 (model-spec §3: a 200-250 Hz limit cycle)."""
+    """b_s and b_r from eq 2.14 (docs/model.md, "Known behaviour of the reference set": a 200-250 Hz limit cycle)."""
     return with_overrides(pump, {"spool.damping": None, "ring.damping": None})
 
 

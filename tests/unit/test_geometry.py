@@ -32,7 +32,7 @@ def test_concentric_chamber_is_annulus_sector_minus_vanes(reference_pump):
 
 @pytest.mark.parametrize("frac", [0.05, 0.25, 0.5, 0.75, 1.0])
 def test_integrated_displacement_vs_closed_form(reference_pump, frac):
-    """model-spec §2: D = 2 z e H [2 R sin(pi/z) - t cos(pi/z)] agrees to < 0.1 %."""
+    """docs/model.md, "Equations": D = 2 z e H [2 R sin(pi/z) - t cos(pi/z)] agrees to < 0.1 %."""
     g = reference_pump.geometry
     e = frac * g.max_eccentricity
     assert displacement_integrated(e, g) == pytest.approx(displacement_closed_form(e, g), rel=1e-3)

@@ -1,4 +1,4 @@
-"""Oil properties from temperature (model-spec §5: Walther / ASTM D341 and linear rho(T))."""
+"""Oil properties from temperature (docs/model.md, "Equations": Walther / ASTM D341 and linear rho(T))."""
 import math
 
 import pytest

@@ -1,4 +1,4 @@
-"""Speed scenarios (model-spec §6)."""
+"""Speed scenarios (docs/model.md, "Scenarios")."""
 from pathlib import Path
 
 import numpy as np

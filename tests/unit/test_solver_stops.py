@@ -1,4 +1,4 @@
-"""End stops as saturated integrators (model-spec §2), against a closed-form case.
+"""End stops as saturated integrators (docs/model.md, "Equations"), against a closed-form case.
 
 A unit mass without spring or damper on the ring axis is driven by F(t) = F0 sin(w t) - F1 from rest
 on its lower stop.  Closed form: held (x = v = 0) until F turns positive at t1 = asin(F1/F0)/w; then
