@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import errno
 import os
+import re
 import signal
 import sys
 import traceback
@@ -138,7 +139,7 @@ def expand(study_file: StudyFile, set_: SetOption = None, max_runs: MaxRuns = MA
 def run(
     study_file: StudyFile,
     jobs: Annotated[Optional[int], typer.Option("--jobs", "-j", help="Parallel workers (default: the study's jobs; -1 all cores).")] = None,
-    out: Annotated[Optional[Path], typer.Option("--out", help="Results root instead of ./results.")] = None,
+    out: Annotated[Optional[str], typer.Option("--out", help="Results root instead of ./results; with --backend dask also a URL the workers write into: file:///shared/path or s3://bucket/prefix.")] = None,
     force: Annotated[bool, typer.Option("--force", help="Run every run again, even finished ones; also lets another study file of the same name write into its folder.")] = False,
     rerun_failed: Annotated[bool, typer.Option("--rerun-failed", help="Run failed runs again.")] = False,
     no_rrd: Annotated[bool, typer.Option("--no-rrd", help="Write no Rerun recordings.")] = False,
@@ -148,6 +149,7 @@ def run(
     rrd_decimate: Annotated[Optional[int], typer.Option("--rrd-decimate", min=2,
                                                         help="Overlay every run, each cut to N samples.")] = None,
     backend: Annotated[Backend, typer.Option("--backend", help="Parallel backend.")] = Backend.loky,
+    scheduler: Annotated[Optional[str], typer.Option("--scheduler", help="With --backend dask: the address of a running `dask scheduler`, e.g. tcp://HOST:8786 (default: a local cluster).")] = None,
     set_: SetOption = None,
     max_runs: MaxRuns = MAX_RUNS,
     max_samples: MaxSamples = MAX_SAMPLES,
@@ -158,8 +160,23 @@ def run(
     study = _load(study_file, set_, expand=False, max_runs=max_runs, max_samples=max_samples)
     if jobs is not None and not (jobs >= 1 or jobs == -1):
         raise _fail(f"--jobs: got {jobs}; allowed: an integer >= 1, or -1 for all cores")
+    from .cluster import StoreURLError, split_out     # no dask imported: it loads only when a cluster is used
+
+    if scheduler is not None and backend is not Backend.dask:
+        raise _fail(f"--scheduler {scheduler}: allowed only with --backend dask")
+    if scheduler is not None and not _SCHEDULER.match(scheduler):
+        raise _fail(f"--scheduler: got {scheduler!r}; allowed: a scheduler address such as tcp://HOST:8786")
     try:
-        layout = store.study_layout(store.results_root(out), study.name)
+        out_path, store_url = split_out(out)
+    except StoreURLError as err:
+        raise _fail(str(err)) from None
+    workers_write = out is not None and "://" in out
+    if workers_write and backend is not Backend.dask:
+        raise _fail(f"--out {out}: a URL is written by Dask workers; allowed: --backend dask, or a folder path")
+    if store_url is not None:
+        return _run_objectstore(study, study_file, store_url, jobs, scheduler, force, rerun_failed)
+    try:
+        layout = store.study_layout(store.results_root(out_path), study.name)
     except PathError as err:
         raise _fail(f"{study_file}: {err}") from None
     # the workers start now and warm up while the design is checked, expanded and planned,
@@ -173,15 +190,50 @@ def run(
         outcome = run_study(study, layout, jobs=jobs, force=force, rerun_failed=rerun_failed,
                             backend=backend.value, recordings=not no_rrd, rrd_per_run=rrd_per_run or None,
                             overview=OverviewOptions(max_runs=rrd_max_runs, decimate_to=rrd_decimate),
-                            argv=sys.argv, prestart=prestart)
+                            argv=sys.argv, prestart=prestart, scheduler=scheduler, workers_write=workers_write)
     except StudyError as err:
         raise _fail(str(err)) from None
     except LockError as err:
         raise _fail(str(err)) from None
+    except _cluster_errors() as err:
+        typer.echo(f"error: {err}", err=True)
+        raise typer.Exit(EXIT_ENVIRONMENT) from None
     finally:
         if prestart is not None:
             prestart.close()
     _summary(study, layout, outcome)
+    _exit_for(outcome)
+
+
+_SCHEDULER = re.compile(r"^(tcp|tls|inproc|ucx|ws|wss)://\S+$")
+
+
+def _cluster_errors() -> tuple[type[BaseException], ...]:
+    """A cluster that cannot be reached or has no workers, and workers of other versions: one
+    line, exit 3 (an environment problem; the study file is fine)."""
+    from .cluster import ClusterError, VersionMismatch
+
+    return ClusterError, VersionMismatch
+
+
+def _run_objectstore(study: Study, study_file: Path, url: str, jobs, scheduler, force: bool, rerun_failed: bool) -> None:
+    """``run --out s3://bucket/prefix``: the workers put the runs into the object store."""
+    from .cluster import StoreURLError, run_study_objectstore
+
+    try:
+        check_runs(study)
+        outcome = run_study_objectstore(study, url, jobs=jobs, scheduler=scheduler, force=force,
+                                        rerun_failed=rerun_failed, argv=sys.argv)
+    except (StudyError, LockError, StoreURLError) as err:
+        raise _fail(str(err)) from None
+    except _cluster_errors() as err:
+        typer.echo(f"error: {err}", err=True)
+        raise typer.Exit(EXIT_ENVIRONMENT) from None
+    _summary(study, None, outcome)
+    _exit_for(outcome)
+
+
+def _exit_for(outcome) -> None:
     if outcome.interrupted:
         typer.echo(("terminated" if _TERMINATED else "interrupted")
                    + ": finished runs are saved; run the same command again to resume", err=True)
@@ -218,7 +270,8 @@ def _summary(study: Study, layout: store.StudyLayout, outcome) -> None:
                    "(pd.read_parquet of timeseries/ reads any Parquet among them too)")
     for note in outcome.notes:
         typer.echo(note)
-    typer.echo(f"results: {layout.root}")
+    if layout is not None:
+        typer.echo(f"results: {layout.root}")
 
 
 def _layout(folder: Path) -> store.StudyLayout:

@@ -36,7 +36,7 @@ from .designs import RunCase, file_digest
 from .store import StudyLayout
 from .study import Study
 
-__all__ = ["RunTask", "RunOutcome", "StudyOutcome", "BACKENDS", "Prestart", "probably_complete", "execute", "plan",
+__all__ = ["RunTask", "RunOutcome", "Computed", "compute", "store_computed", "VersionMismatch", "installed_versions", "StudyOutcome", "BACKENDS", "Prestart", "probably_complete", "execute", "plan",
            "run_study", "write_study_overview", "RRD_PER_RUN_MAX", "STATUS_INVALID"]
 
 STATUS_INVALID = "invalid"
@@ -57,6 +57,8 @@ class RunTask:
     layout: StudyLayout
     write_rrd: bool = False
     owner_pid: int | None = None    # the study's main process: the worker exits when it is gone
+    versions: tuple[tuple[str, str], ...] | None = None   # the client's (vdop-doe, model): a Dask worker checks
+    store_url: str | None = None    # an object-store study folder the worker writes into (pipeline.cluster)
 
 
 @dataclass(frozen=True)
@@ -65,6 +67,21 @@ class RunOutcome:
     label: str
     status: str
     message: str
+
+
+@dataclass(frozen=True)
+class Computed:
+    """One run as a worker that writes nothing sends it to the study's process (a Dask worker
+    without access to the results folder): its record, and its files' bytes."""
+
+    record: dict[str, Any]
+    series: bytes | None = None     # the Parquet file of an ok run (:func:`pipeline.store.encode_timeseries`)
+    rrd: bytes | None = None        # its per-run recording, when the study writes them
+
+    @property
+    def outcome(self) -> RunOutcome:
+        r = self.record
+        return RunOutcome(r["run_id"], r["label"], r["status"], r["message"])
 
 
 @dataclass
@@ -95,34 +112,107 @@ class StudyOutcome:
 # ------------------------------------------------------------------------------ one run
 
 
+def _simulate_case(task: RunTask) -> tuple[str, str, dict[str, Any], Any]:
+    """Status, message, metrics of one run, and its result when it has a series to store."""
+    rc = task.run_case
+    if rc.pump is None:
+        return STATUS_INVALID, rc.invalid or "invalid parameters", {}, None
+    options = SolverOptions(**task.solver_options) if task.solver_options else None
+    result = simulate(rc.pump, task.scenario, solver=task.solver, options=options,
+                      wall_time_limit_s=task.timeout_s, measured=task.measured)
+    if result.success:
+        return result.status, result.message, dict(result.metrics), result
+    return result.status, result.message, {k: result.metrics.get(k) for k in _KEEP_ON_FAILURE}, None
+
+
+def _record(task: RunTask, status: str, message: str, metrics: dict[str, Any], stored: dict[str, Any]) -> dict[str, Any]:
+    rc = task.run_case
+    return {"run_id": rc.run_id, "case_index": rc.case.index, "label": rc.case.label, "values": rc.case.values,
+            "status": status, "message": message, "metrics": metrics, "timeseries_rows": None, **stored,
+            "solver": task.solver, "timeout_s": task.timeout_s, "model_version": MODEL_VERSION}
+
+
 def execute(task: RunTask) -> RunOutcome:
-    """Simulate one case and store it; runs inside a worker."""
+    """Simulate one case and store it; runs inside a worker that sees the results folder."""
     rc, layout = task.run_case, task.layout
     watch_owner(task.owner_pid)
+    check_versions(task.versions)
+    status, message, metrics, result = _simulate_case(task)
     stored: dict[str, Any] = {}          # rows, bytes and checksum of the stored series (ok runs)
-    if rc.pump is None:
-        status, message, metrics = STATUS_INVALID, rc.invalid or "invalid parameters", {}
+    if result is not None:
+        stored = store.write_timeseries_checked(layout.timeseries_path(rc.run_id), rc.run_id, result.timeseries,
+                                                OUTPUT_UNITS)
+        if task.write_rrd:
+            _write_run_rrd(layout.run_rrd_path(rc.run_id), task, result.timeseries, metrics)
     else:
-        options = SolverOptions(**task.solver_options) if task.solver_options else None
-        result = simulate(rc.pump, task.scenario, solver=task.solver, options=options,
-                          wall_time_limit_s=task.timeout_s, measured=task.measured)
-        status, message = result.status, result.message
-        if result.success:
-            metrics = dict(result.metrics)
-            stored = store.write_timeseries_checked(layout.timeseries_path(rc.run_id), rc.run_id, result.timeseries,
-                                                    OUTPUT_UNITS)
-            if task.write_rrd:
-                _write_run_rrd(task, result.timeseries, metrics)
-        else:
-            layout.timeseries_path(rc.run_id).unlink(missing_ok=True)   # no stale series for a failure
-            metrics = {k: result.metrics.get(k) for k in _KEEP_ON_FAILURE}
+        layout.timeseries_path(rc.run_id).unlink(missing_ok=True)   # no stale series for a failure
     _exit_if_orphaned(task.owner_pid)     # never a record after the study's process (and its lock) is gone
-    store.write_record(layout.record_path(rc.run_id), {
-        "run_id": rc.run_id, "case_index": rc.case.index, "label": rc.case.label, "values": rc.case.values,
-        "status": status, "message": message, "metrics": metrics, "timeseries_rows": None, **stored,
-        "solver": task.solver, "timeout_s": task.timeout_s, "model_version": MODEL_VERSION,
-    })
+    store.write_record(layout.record_path(rc.run_id), _record(task, status, message, metrics, stored))
     return RunOutcome(rc.run_id, rc.case.label, status, message)
+
+
+def compute(task: RunTask) -> Computed:
+    """Simulate one case and return its record and files' bytes, writing nothing (a Dask worker
+    on any machine); the study's process stores them with :func:`store_computed`.  The bytes are
+    those :func:`execute` would write, so the results do not depend on who writes them."""
+    watch_owner(task.owner_pid)
+    check_versions(task.versions)
+    status, message, metrics, result = _simulate_case(task)
+    series = rrd = None
+    stored: dict[str, Any] = {}
+    if result is not None:
+        data, rows = store.encode_timeseries(task.run_case.run_id, result.timeseries, OUTPUT_UNITS)
+        series, stored = bytes(data), store.series_facts(data, rows)
+        if task.write_rrd:
+            import tempfile
+
+            with tempfile.TemporaryDirectory(prefix="vdop-doe-rrd-") as tmp:
+                rrd = _write_run_rrd(Path(tmp) / "run.rrd", task, result.timeseries, metrics).read_bytes()
+    return Computed(_record(task, status, message, metrics, stored), series, rrd)
+
+
+def store_computed(layout: StudyLayout, computed: Computed) -> RunOutcome:
+    """Write a run that a worker computed (:func:`compute`) into the study folder, atomically and
+    record last, exactly as a loky worker writes it."""
+    run_id = computed.record["run_id"]
+    if computed.series is not None:
+        store.atomic_write(layout.timeseries_path(run_id), lambda tmp: tmp.write_bytes(computed.series))
+    else:
+        layout.timeseries_path(run_id).unlink(missing_ok=True)
+    if computed.rrd is not None:
+        store.atomic_write(layout.run_rrd_path(run_id), lambda tmp: tmp.write_bytes(computed.rrd))
+    store.write_record(layout.record_path(run_id), computed.record)
+    return computed.outcome
+
+
+class VersionMismatch(RuntimeError):
+    """A Dask worker runs another vdop-doe or model version than the study's process."""
+
+
+def installed_versions() -> tuple[tuple[str, str], ...]:
+    """(vdop-doe, model) versions of this process, as compared between a study and its workers."""
+    import model
+
+    try:
+        package = metadata.version("vdop-doe")
+    except metadata.PackageNotFoundError:
+        package = "not installed"
+    return (("vdop-doe", package), ("model", model.MODEL_VERSION))
+
+
+def check_versions(expected: tuple[tuple[str, str], ...] | None) -> None:
+    """Refuse to run (raise :class:`VersionMismatch`) in a worker whose versions differ."""
+    if expected is None:
+        return
+    have = installed_versions()
+    if have != tuple(expected):
+        raise VersionMismatch(version_mismatch_text(dict(expected), dict(have), platform.node()))
+
+
+def version_mismatch_text(expected: dict[str, str], have: dict[str, str], where: str) -> str:
+    diff = ", ".join(f"{k} {have.get(k)} (the study's process has {v})" for k, v in expected.items() if have.get(k) != v)
+    return (f"worker {where} runs {diff}; allowed: workers with the same vdop-doe and model versions "
+            "(install the same vdop-doe there and restart the workers)")
 
 
 # ------------------------------------------------------------------- workers die with their study
@@ -176,12 +266,12 @@ def watch_owner(owner: int | None) -> None:
     threading.Thread(target=watch, name="vdop-doe-owner-watch", daemon=True).start()
 
 
-def _write_run_rrd(task: RunTask, timeseries: pd.DataFrame, metrics: dict[str, Any]) -> None:
+def _write_run_rrd(path: Path, task: RunTask, timeseries: pd.DataFrame, metrics: dict[str, Any]) -> Path:
     from . import recording   # imported on use: a --no-rrd worker never loads rerun (~0.4 s)
 
     rc = task.run_case
-    recording.write_run_recording(task.layout.run_rrd_path(rc.run_id), run_id=rc.run_id, label=rc.case.label,
-                                  timeseries=timeseries, properties={**rc.case.values, **metrics})
+    return recording.write_run_recording(path, run_id=rc.run_id, label=rc.case.label,
+                                         timeseries=timeseries, properties={**rc.case.values, **metrics})
 
 
 # ------------------------------------------------------------------------------ planning
@@ -249,15 +339,11 @@ def _one_loky_worker(tasks: list[RunTask]) -> Iterator[RunOutcome]:
 
 
 def _dask(tasks: list[RunTask], jobs: int) -> Iterator[RunOutcome]:
-    """joblib's dask backend on a local cluster bound to 127.0.0.1 (it needs a Client)."""
-    from dask.distributed import Client, LocalCluster
-    from joblib import Parallel, delayed, parallel_config
+    """A local Dask cluster bound to 127.0.0.1 whose workers write into the results folder
+    (:mod:`pipeline.cluster` has the cluster modes of ``run_study``)."""
+    from . import cluster
 
-    workers = jobs if jobs > 0 else (os.cpu_count() or 1)
-    with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
-                      dashboard_address="127.0.0.1:0", silence_logs=logging.ERROR, env=ONE_THREAD_ENV) as cluster, \
-            Client(cluster), parallel_config(backend="dask"):
-        yield from Parallel(n_jobs=workers, return_as="generator_unordered")(delayed(execute)(t) for t in tasks)
+    return cluster.outcomes(tasks, jobs, None, workers_write=True)
 
 
 def _inline(tasks: list[RunTask], jobs: int) -> Iterator[RunOutcome]:
@@ -332,10 +418,18 @@ def probably_complete(study: Study, layout: StudyLayout) -> bool:
                 and (manifest.get("versions") or {}).get("model") == MODEL_VERSION)
 
 
-def _outcomes(tasks: list[RunTask], jobs: int, backend: str) -> Iterator[RunOutcome]:
+def _outcomes(tasks: list[RunTask], jobs: int, backend: str, layout: StudyLayout | None = None,
+              scheduler: str | None = None, workers_write: bool = False) -> Iterator[RunOutcome]:
     if backend not in BACKENDS:
         raise ValueError(f"backend: got {backend!r}; allowed: {', '.join(BACKENDS)}")
-    return BACKENDS[backend](tasks, jobs) if tasks else iter(())
+    if not tasks:
+        return iter(())
+    if backend == "dask":
+        from . import cluster
+
+        return cluster.outcomes(tasks, jobs, scheduler, layout=None if workers_write else layout,
+                                workers_write=workers_write)
+    return BACKENDS[backend](tasks, jobs)
 
 
 class Progress:
@@ -369,13 +463,17 @@ def run_study(study: Study, layout: StudyLayout, *, jobs: int | None = None, for
               rerun_failed: bool = False, backend: str = "loky", recordings: bool = True,
               rrd_per_run: bool | None = None, overview: OverviewOptions | None = None,
               progress: TextIO | None = sys.stderr, argv: list[str] | None = None,
-              prestart: Prestart | None = None) -> StudyOutcome:
+              prestart: Prestart | None = None, scheduler: str | None = None,
+              workers_write: bool = False) -> StudyOutcome:
     """Execute the runs of ``study`` that are not done and rebuild its results folder.
 
     ``recordings`` False skips every .rrd; ``rrd_per_run`` None follows the study (default: per-run
     recordings when the study has <= RRD_PER_RUN_MAX runs); ``overview`` limits study.rrd;
     ``prestart`` workers started earlier for this study (:class:`Prestart`; the CLI starts them
-    before the study is expanded, and closes them whatever happens).  KeyboardInterrupt is
+    before the study is expanded, and closes them whatever happens).  ``backend`` "dask": on the
+    cluster of ``scheduler`` (an address; None: a local cluster), whose workers send each run back
+    for this process to store, or, with ``workers_write``, write into the folder themselves (it is
+    then on a file system they share; :mod:`pipeline.cluster`).  KeyboardInterrupt is
     absorbed into ``interrupted=True`` after the results folder is made consistent; other errors
     propagate.
     """
@@ -397,13 +495,18 @@ def run_study(study: Study, layout: StudyLayout, *, jobs: int | None = None, for
         records = store.trusted_records(layout, [rc.run_id for rc in cases])
         todo = plan(cases, records, force=force, rerun_failed=rerun_failed, timeout_s=study.timeout_s)
         scenario = Scenario(study.profile, study.output_rate_hz)
+        dask = backend == "dask"
+        owner = None if scheduler else os.getpid()      # a remote worker cannot watch this process
+        versions = installed_versions() if dask else None
         tasks = [RunTask(rc, scenario, study.solver, study.solver_options, study.timeout_s, study.measured,
-                         layout, per_run, os.getpid()) for rc in todo]
+                         layout, per_run, owner, versions) for rc in todo]
         jobs = _workers_for(jobs, len(tasks))           # no idle workers: at most one per run
         outcome = StudyOutcome(len(cases), 0, len(cases) - len(todo), pd.DataFrame(), 0.0,
                                duplicates=len(all_cases) - len(cases), archived=archived, restored=restored)
         meter = Progress(study.name, len(cases), outcome.skipped, progress) if progress else None
         manifest = _manifest(study, layout, started_at, argv, backend, jobs)
+        if dask:
+            manifest["execution"].update(scheduler=scheduler or "local", workers_write=workers_write)
         if previous and previous.get("study") != store._jsonable(manifest["study"]):
             store.archive_manifest(layout, previous)        # another variant's manifest is kept too
         outcome.foreign = len(store.foreign_files(layout))
@@ -412,7 +515,7 @@ def run_study(study: Study, layout: StudyLayout, *, jobs: int | None = None, for
         try:
             if prestart is not None:
                 prestart.wait()
-            for result in _outcomes(tasks, jobs, backend):
+            for result in _outcomes(tasks, jobs, backend, layout, scheduler, workers_write):
                 outcome.executed += 1
                 if meter:
                     meter.update(result)

@@ -1,4 +1,4 @@
-"""Results layout on disk (model-spec §7), atomic writes, per-run records and the manifest.
+"""Results layout on disk (docs/model.md, "Outputs and metrics"), atomic writes, per-run records and the manifest.
 
 ``results/<study>/``::
 
@@ -42,7 +42,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 __all__ = ["PathError", "LockError", "OtherStudyError", "CorruptFileError", "read_table", "StudyLayout", "results_root", "study_layout", "atomic_write",
-           "write_timeseries", "write_timeseries_checked", "check_series", "verify", "Verified", "discard_run", "write_record", "read_record", "trusted_records", "runs_table",
+           "write_timeseries", "write_timeseries_checked", "encode_timeseries", "write_timeseries_bytes", "series_facts", "check_series", "verify", "Verified", "discard_run", "write_record", "read_record", "trusted_records", "runs_table",
            "write_table", "write_manifest", "read_manifest", "clean_temporaries", "archive_runs", "restore_runs",
            "archive_manifest", "foreign_files", "all_runs", "clean", "Cleaned", "study_lock",
            "read_runs", "METRIC_COLUMNS", "RESULTS_DIR"]
@@ -201,6 +201,25 @@ def write_timeseries_checked(path: Path, run_id: str, frame: pd.DataFrame, units
     """:func:`write_timeseries`, returning what the run's record keeps to check the file later:
     ``timeseries_rows``, ``timeseries_bytes`` and ``timeseries_crc32`` (of the file's bytes,
     computed on the encoded buffer before it is written: ~0.2 ms for a 0.6 MB run)."""
+    data, rows = encode_timeseries(run_id, frame, units)
+    return write_timeseries_bytes(path, data, rows)
+
+
+def write_timeseries_bytes(path: Path, data: bytes | memoryview, rows: int) -> dict[str, Any]:
+    """Store a series already encoded by :func:`encode_timeseries` (a Dask worker's, sent to the
+    study's process) atomically; returns the record's ``timeseries_*`` entries."""
+    atomic_write(path, lambda tmp: tmp.write_bytes(data))
+    return series_facts(data, rows)
+
+
+def series_facts(data: bytes | memoryview, rows: int) -> dict[str, Any]:
+    """What a record keeps of its series: rows, size and CRC-32 of the file's bytes."""
+    return {"timeseries_rows": rows, "timeseries_bytes": len(data), "timeseries_crc32": zlib.crc32(data)}
+
+
+def encode_timeseries(run_id: str, frame: pd.DataFrame, units: Mapping[str, str]) -> tuple[memoryview, int]:
+    """One run's series as the bytes of its Parquet file, and its row count: the same bytes
+    whoever writes them (a loky worker, the study's process for a Dask worker, an object store)."""
     names = tuple(frame.columns)                     # a tuple once: iterating pandas' string Index is slow
     schema = _timeseries_schema(names, tuple((name, units.get(name)) for name in names))
     values = frame.to_numpy(dtype=float)             # one call: pandas indexing costs ~0.1 ms a column
@@ -212,9 +231,7 @@ def write_timeseries_checked(path: Path, run_id: str, frame: pd.DataFrame, units
     encoding = {name: "BYTE_STREAM_SPLIT" for name in names}
     sink = pa.BufferOutputStream()
     pq.write_table(table, sink, use_dictionary=["run_id"], column_encoding=encoding)
-    data = memoryview(sink.getvalue())
-    atomic_write(path, lambda tmp: tmp.write_bytes(data))
-    return {"timeseries_rows": table.num_rows, "timeseries_bytes": len(data), "timeseries_crc32": zlib.crc32(data)}
+    return memoryview(sink.getvalue()), table.num_rows
 
 
 def check_series(path: Path, record: Mapping[str, Any]) -> str | None:

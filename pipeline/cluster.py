@@ -1,0 +1,362 @@
+"""Studies on a Dask cluster: a local one, or an existing one by its scheduler's address.
+
+Two ways of getting the results into the study folder:
+
+* **The study's process writes** (default).  A worker needs nothing but the installed package: it
+  simulates a run (:func:`pipeline.runner.compute`) and sends back the run's record and the bytes
+  of its Parquet series (and recording); the study's process stores them with the same atomic
+  writes as a loky worker (:func:`pipeline.runner.store_computed`), as they arrive.  Only a
+  bounded number of runs is in flight (twice the workers' threads, at least 4), so the memory of
+  the study's process stays flat however large the study.
+* **The workers write** into a store they all reach (``--out`` given as a URL).  ``file:///path``:
+  a shared POSIX folder, written exactly as loky writes it (temporary name, then rename; the
+  study's process holds the lock, archives, rebuilds runs.parquet).  ``s3://bucket/prefix`` (or
+  another fsspec protocol): an object store, each file one PUT of a finished object and the
+  record last (:class:`ObjectStore`); the study's process only collects the outcomes and writes
+  design.parquet, runs.parquet and manifest.json there.
+
+A worker that dies (kill -9, a lost machine) loses the runs it held; the scheduler gives them to
+another worker and nothing of them was written, so every run is stored once.  A worker that
+joins late gets runs from then on.  Before anything runs, the study's process compares every
+worker's vdop-doe and model versions with its own (and each run checks them again on the worker
+that executes it, for a worker that joins later): a mismatch stops the study with one line.
+"""
+from __future__ import annotations
+
+import contextlib
+import io
+import json
+import logging
+import os
+import sys
+import time
+import uuid
+from itertools import islice
+from pathlib import Path
+from typing import Any, Callable, Iterable, Iterator, TextIO
+from urllib.parse import urlparse
+
+import pandas as pd
+
+from . import store
+from .runner import (ONE_THREAD_ENV, Computed, RunOutcome, RunTask, VersionMismatch, compute, execute,
+                     installed_versions, store_computed, version_mismatch_text)
+from .store import StudyLayout
+
+__all__ = ["ClusterError", "StoreURLError", "VersionMismatch", "outcomes", "connect", "split_out", "ObjectStore", "run_study_objectstore",
+           "WORKER_WAIT_S"]
+
+WORKER_WAIT_S = 60.0        # how long a study waits for the first worker of an existing cluster
+CONNECT_TIMEOUT_S = 30.0
+_MIN_IN_FLIGHT = 4
+
+
+class ClusterError(RuntimeError):
+    """The cluster cannot be reached, has no workers, or lost a run on too many workers."""
+
+
+class StoreURLError(ValueError):
+    """``--out`` is a URL that names no usable store."""
+
+
+def split_out(out: str | None) -> tuple[str | None, str | None]:
+    """``--out`` as (local or shared path, object-store URL): a plain path is the study process's
+    folder; ``file:///shared/folder`` a shared POSIX folder the workers write; any other URL
+    (``s3://bucket/prefix``) an object store the workers write."""
+    if out is None or "://" not in out:
+        return out, None
+    parsed = urlparse(out)
+    if parsed.scheme == "file":
+        if parsed.netloc not in ("", "localhost") or not parsed.path.startswith("/"):
+            raise StoreURLError(f"--out: {out!r}: allowed: file:///absolute/path (a folder every worker sees at that path)")
+        return parsed.path, None
+    if not parsed.netloc:
+        raise StoreURLError(f"--out: {out!r} names no bucket; allowed: s3://bucket/prefix, file:///shared/path or a folder")
+    return None, out.rstrip("/")
+
+
+# ------------------------------------------------------------------------------- the cluster
+
+
+@contextlib.contextmanager
+def connect(scheduler: str | None, jobs: int) -> Iterator[Any]:
+    """A Dask client: on the cluster of ``scheduler`` (an address such as tcp://host:8786), or on
+    a local cluster of ``jobs`` one-thread worker processes bound to 127.0.0.1.  Waits for the
+    first worker of an existing cluster (:data:`WORKER_WAIT_S`) and checks every worker's versions."""
+    try:
+        from dask.distributed import Client, LocalCluster
+    except ImportError:
+        raise ClusterError("--backend dask needs dask[distributed]; allowed: pip install 'vdop-doe[dask]'") from None
+    with contextlib.ExitStack() as stack:
+        if scheduler is None:
+            cluster = stack.enter_context(LocalCluster(
+                n_workers=max(1, jobs), threads_per_worker=1, processes=True, host="127.0.0.1",
+                dashboard_address="127.0.0.1:0", silence_logs=logging.ERROR, env=ONE_THREAD_ENV))
+            client = stack.enter_context(Client(cluster, set_as_default=False))
+        else:
+            try:
+                client = stack.enter_context(Client(scheduler, timeout=CONNECT_TIMEOUT_S, set_as_default=False))
+            except (OSError, TimeoutError) as err:
+                raise ClusterError(f"--scheduler {scheduler}: cannot connect ({str(err).splitlines()[0][:160]}); "
+                                   "allowed: the address a running `dask scheduler` prints, e.g. tcp://HOST:8786") from None
+            try:
+                client.wait_for_workers(1, timeout=WORKER_WAIT_S)
+            except (TimeoutError, OSError):
+                raise ClusterError(f"--scheduler {scheduler}: no worker joined in {WORKER_WAIT_S:.0f} s; start "
+                                   f"`dask worker {scheduler}` on the machines that should run the study") from None
+        check_cluster_versions(client)
+        yield client
+
+
+def _worker_versions() -> tuple[tuple[str, str], ...]:
+    return installed_versions()
+
+
+def check_cluster_versions(client: Any) -> None:
+    """Raise :class:`VersionMismatch` naming the first worker whose vdop-doe or model differs."""
+    mine = installed_versions()
+    for address, theirs in sorted(client.run(_worker_versions).items()):
+        if tuple(map(tuple, theirs)) != mine:
+            raise VersionMismatch(version_mismatch_text(dict(mine), dict(map(tuple, theirs)), address))
+
+
+def _stream(client: Any, fn: Callable, tasks: Iterable[RunTask]) -> Iterator[Any]:
+    """Results of ``fn(task)`` as they arrive, with at most twice the cluster's threads (at least
+    :data:`_MIN_IN_FLIGHT`) in flight; the count follows workers that join or leave."""
+    from dask.distributed import as_completed
+    from distributed.client import FutureCancelledError
+    from distributed.scheduler import KilledWorker
+
+    token = uuid.uuid4().hex[:8]
+    pending = iter(tasks)
+    running = as_completed(loop=client.loop)
+    checked = [0.0, _MIN_IN_FLIGHT]
+
+    def limit() -> int:
+        now = time.monotonic()
+        if now - checked[0] > 1.0:
+            checked[:] = [now, max(_MIN_IN_FLIGHT, 2 * sum(client.nthreads().values()))]
+        return int(checked[1])
+
+    def top_up() -> None:
+        for task in islice(pending, max(0, limit() - running.count())):
+            running.add(client.submit(fn, task, key=f"vdop-doe-{task.run_case.run_id}-{token}", pure=False))
+
+    top_up()
+    for future in running:
+        try:
+            result = future.result()
+        except KilledWorker:
+            raise ClusterError(f"task {future.key}: every worker that ran it died (more often than the scheduler's "
+                               "distributed.scheduler.allowed-failures); see the workers' logs") from None
+        except FutureCancelledError:
+            raise ClusterError(f"run {future.key} was cancelled by the scheduler (it restarted, or the client "
+                               "was disconnected); run the same command again to resume") from None
+        future.release()
+        top_up()
+        yield result
+
+
+def outcomes(tasks: list[RunTask], jobs: int, scheduler: str | None, *, layout: StudyLayout | None = None,
+             workers_write: bool = False) -> Iterator[RunOutcome]:
+    """Run ``tasks`` on a Dask cluster; each outcome once its run is stored.  ``workers_write``:
+    the workers store the runs themselves (:func:`pipeline.runner.execute` into a folder they
+    share); otherwise this process stores what they send back into ``layout``."""
+    with connect(scheduler, jobs) as client:
+        if workers_write:
+            yield from _stream(client, execute, tasks)
+            return
+        assert layout is not None
+        for computed in _stream(client, compute, tasks):
+            yield store_computed(layout, computed)
+
+
+# ------------------------------------------------------------------------------ object stores
+
+
+class ObjectStore:
+    """A study folder in an object store (fsspec, e.g. s3fs): ``url`` is the folder itself.
+
+    Every file is one PUT of a finished object, so a reader sees it whole or not at all; a run's
+    record is put after its series, so a run counts as done only when both are there.  Endpoint and
+    credentials come from the environment of each process (for S3: ``AWS_ENDPOINT_URL``,
+    ``AWS_ACCESS_KEY_ID``, ``AWS_SECRET_ACCESS_KEY``, ``AWS_DEFAULT_REGION``)."""
+
+    def __init__(self, url: str):
+        import fsspec
+
+        self.url = url.rstrip("/")
+        try:
+            self.fs, self.root = fsspec.core.url_to_fs(self.url)
+        except (ImportError, ValueError) as err:
+            raise StoreURLError(f"--out {url}: {str(err).splitlines()[0][:200]}; allowed: s3://bucket/prefix "
+                             "with s3fs installed (pip install 'vdop-doe[dask]'), file:///shared/path or a folder") from None
+
+    def path(self, *parts: str) -> str:
+        return "/".join([self.root, *parts])
+
+    def put(self, rel: str, data: bytes | memoryview) -> None:
+        self.fs.pipe_file(self.path(rel), bytes(data))
+
+    def get(self, rel: str) -> bytes | None:
+        try:
+            return self.fs.cat_file(self.path(rel))
+        except FileNotFoundError:
+            return None
+
+    def sizes(self, sub: str) -> dict[str, int]:
+        """name -> size of the objects directly under ``sub``."""
+        try:
+            found = self.fs.find(self.path(sub), maxdepth=1, detail=True)
+        except FileNotFoundError:
+            return {}
+        return {name.rsplit("/", 1)[-1]: int(info.get("size") or 0) for name, info in found.items()
+                if info.get("type") == "file"}
+
+    def move(self, src: str, dst: str) -> None:
+        self.fs.mv(self.path(src), self.path(dst))
+
+    def invalidate(self) -> None:
+        self.fs.invalidate_cache()
+
+
+_stores: dict[str, ObjectStore] = {}
+
+
+def _compute_and_put(task: RunTask) -> Computed:
+    """On a worker: :func:`pipeline.runner.compute`, then the series and the record (last) put
+    into the object store; returns the record only (the study's process keeps no bytes)."""
+    computed = compute(task)
+    target = _stores.get(task.store_url) or _stores.setdefault(task.store_url, ObjectStore(task.store_url))
+    run_id = computed.record["run_id"]
+    if computed.series is not None:
+        target.put(f"timeseries/{run_id}.parquet", computed.series)
+    target.put(f"records/{run_id}.json", _record_bytes(computed.record))
+    return Computed(computed.record)
+
+
+def _record_bytes(record: dict[str, Any]) -> bytes:
+    return (json.dumps(store._jsonable(record), indent=1, allow_nan=False) + "\n").encode()
+
+
+def _table_bytes(table: pd.DataFrame) -> bytes:
+    buffer = io.BytesIO()
+    table.to_parquet(buffer, index=False, write_page_checksum=True)
+    return buffer.getvalue()
+
+
+def _trusted(target: ObjectStore, run_ids: list[str]) -> dict[str, dict[str, Any]]:
+    """Records of ``run_ids`` whose series object has the size the record says (ok runs)."""
+    records, series = target.sizes("records"), target.sizes("timeseries")
+    wanted = [r for r in run_ids if f"{r}.json" in records]
+    blobs = target.fs.cat([target.path("records", f"{r}.json") for r in wanted], on_error="return") if wanted else {}
+    out = {}
+    for run_id in wanted:
+        blob = blobs.get(target.path("records", f"{run_id}.json"))
+        try:
+            record = json.loads(blob) if isinstance(blob, bytes) else None
+        except (UnicodeDecodeError, json.JSONDecodeError):
+            record = None
+        if not record or record.get("run_id") != run_id:
+            continue
+        if record.get("status") == "ok" and series.get(f"{run_id}.parquet") != record.get("timeseries_bytes"):
+            continue
+        out[run_id] = record
+    return out
+
+
+def _archive_and_restore(target: ObjectStore, current: set[str]) -> tuple[int, int]:
+    """Runs no longer in the design move to archive/ (record first: it stops counting as done),
+    archived runs of the design move back (series first); nothing is deleted."""
+    archived, restored = set(), set()
+    for sub, suffix in (("records", ".json"), ("timeseries", ".parquet")):
+        for name in target.sizes(sub):
+            run_id = name.removesuffix(suffix)
+            if name.endswith(suffix) and store._RUN_ID.match(run_id) and run_id not in current:
+                target.move(f"{sub}/{name}", f"archive/{sub}/{name}")
+                archived.add(run_id)
+    for sub, suffix in (("timeseries", ".parquet"), ("records", ".json")):
+        here = target.sizes(sub)
+        for name in target.sizes(f"archive/{sub}"):
+            run_id = name.removesuffix(suffix)
+            if name.endswith(suffix) and run_id in current and name not in here:
+                target.move(f"archive/{sub}/{name}", f"{sub}/{name}")
+                restored.add(run_id)
+    target.invalidate()
+    return len(archived), len(restored)
+
+
+def run_study_objectstore(study: Any, url: str, *, jobs: int | None = None, scheduler: str | None = None,
+                          force: bool = False, rerun_failed: bool = False, progress: TextIO | None = sys.stderr,
+                          argv: list[str] | None = None) -> Any:
+    """:func:`pipeline.runner.run_study` into an object store: the study's folder is
+    ``url/<name>``, the workers put the runs there, this process puts design.parquet, runs.parquet
+    and manifest.json.  No recordings (a viewer reads local files: copy the folder down and run
+    the study there without ``--no-rrd`` to add them).  There is no lock in an object store: one
+    study process per folder at a time."""
+    from . import runner
+
+    started_at, t0 = runner._now(), time.perf_counter()
+    target = ObjectStore(f"{url}/{study.name}")
+    all_cases = study.run_cases()
+    cases = runner.unique_cases(all_cases)
+    jobs = jobs if jobs is not None else study.jobs
+    layout = StudyLayout(Path(study.name))       # names only: nothing is written through it
+    previous = json.loads(target.get("manifest.json") or b"null")
+    source = ((previous or {}).get("study") or {}).get("source")
+    if source and source != str(study.source) and not force:
+        raise store.OtherStudyError(f"{target.url} holds the runs of another study file, {source}; allowed: --force "
+                                    f"to write {study.source} into it, or another name or --out")
+    current = {rc.run_id for rc in cases}
+    archived, restored = _archive_and_restore(target, current)
+    target.put("design.parquet", _table_bytes(runner._design_table(all_cases)))
+    records = _trusted(target, [rc.run_id for rc in cases])
+    todo = runner.plan(cases, records, force=force, rerun_failed=rerun_failed, timeout_s=study.timeout_s)
+    scenario = runner.Scenario(study.profile, study.output_rate_hz)
+    tasks = [RunTask(rc, scenario, study.solver, study.solver_options, study.timeout_s, study.measured, layout,
+                     False, None if scheduler else os.getpid(), installed_versions(), target.url) for rc in todo]
+    workers = runner._workers_for(jobs, len(tasks))
+    outcome = runner.StudyOutcome(len(cases), 0, len(cases) - len(todo), pd.DataFrame(), 0.0,
+                                  duplicates=len(all_cases) - len(cases), archived=archived, restored=restored)
+    meter = runner.Progress(study.name, len(cases), outcome.skipped, progress) if progress else None
+    manifest = runner._manifest(study, layout, started_at, argv, "dask", workers)
+    manifest["execution"].update(scheduler=scheduler or "local", workers_write=True, store=target.url)
+    manifest["layout"] = {k: v for k, v in manifest["layout"].items() if k not in ("recordings", "study_recording")}
+    _put_manifest(target, {**manifest, "complete": False})
+    complete = False
+    try:
+        for computed in _stream_or_empty(tasks, workers, scheduler):
+            records[computed.record["run_id"]] = computed.record
+            outcome.executed += 1
+            if meter:
+                meter.update(computed.outcome)
+        complete = True
+    except KeyboardInterrupt:
+        outcome.interrupted = True
+    finally:
+        base = {f.key: f.base for f in study.factors}
+        for rc in cases:
+            for key in rc.case.values:
+                base.setdefault(key, runner.get_value(study.pump, key))
+        outcome.table = store.runs_table(cases, records, base)
+        target.put("runs.parquet", _table_bytes(outcome.table))
+        outcome.wall_s = time.perf_counter() - t0
+        counts = outcome.table["status"].value_counts().to_dict() if len(outcome.table) else {}
+        _put_manifest(target, {
+            **manifest, "complete": complete and len(outcome.table) == len(cases), "finished_at": runner._now(),
+            "timings": {"wall_s": outcome.wall_s, "runs_executed": outcome.executed, "runs_skipped": outcome.skipped},
+            "runs": {"total": len(cases), "stored": len(outcome.table), "by_status": counts,
+                     "duplicates_dropped": outcome.duplicates}})
+    outcome.notes.append(f"results in {target.url} (no recordings in an object store)")
+    return outcome
+
+
+def _stream_or_empty(tasks: list[RunTask], jobs: int, scheduler: str | None) -> Iterator[Computed]:
+    if not tasks:
+        return
+    with connect(scheduler, jobs) as client:
+        yield from _stream(client, _compute_and_put, tasks)
+
+
+def _put_manifest(target: ObjectStore, manifest: dict[str, Any]) -> None:
+    target.put("manifest.json", (json.dumps(store._jsonable(manifest), indent=2, allow_nan=False) + "\n").encode())
