@@ -86,35 +86,46 @@ def _thin(n: int) -> np.ndarray:
     return np.unique(np.linspace(0, n - 1, min(n, MAX_POINTS)).round().astype(int)) if n else np.arange(0)
 
 
-def _read_one(layout: store.StudyLayout, run_id: str) -> pd.DataFrame:
+def _columns_of(layout: store.StudyLayout, run_id: str) -> list[str]:
+    return [c for c in TRACE_COLUMNS if c in pq.read_schema(layout.timeseries_path(run_id)).names]
+
+
+def _read_arrays(layout: store.StudyLayout, run_id: str, columns: list[str]) -> dict[str, np.ndarray]:
+    """The run's columns, thinned to <= MAX_POINTS samples, as arrays (no DataFrame: the GIL stays free)."""
     path = layout.timeseries_path(run_id)
     try:
-        table = pq.read_table(path, columns=[c for c in TRACE_COLUMNS if c in pq.read_schema(path).names])
+        table = pq.read_table(path, columns=columns)
     except pa.ArrowException as err:
         raise store.CorruptFileError(path, str(err)) from None
-    frame = table.to_pandas()
-    return frame.iloc[_thin(len(frame))].reset_index(drop=True)
+    rows = _thin(table.num_rows)
+    return {c: table.column(c).to_numpy()[rows] for c in columns}
 
 
-def _read_many(layout: store.StudyLayout, run_ids: list[str]):
+def _read_one(layout: store.StudyLayout, run_id: str) -> pd.DataFrame:
+    return pd.DataFrame(_read_arrays(layout, run_id, _columns_of(layout, run_id)))
+
+
+def _read_many(layout: store.StudyLayout, run_ids: list[str], frames: bool = True):
+    columns = _columns_of(layout, run_ids[0]) if run_ids else []
+    read = (lambda rid: pd.DataFrame(_read_arrays(layout, rid, columns))) if frames else \
+        (lambda rid: _read_arrays(layout, rid, columns))
     with ThreadPoolExecutor(max_workers=8) as pool:     # pyarrow releases the GIL while it reads
-        yield from pool.map(lambda rid: _read_one(layout, rid), run_ids)
+        yield from pool.map(read, run_ids)
 
 
 def _band_matrix(layout: store.StudyLayout, run_ids: list[str]):
     """Every run's thinned signals stacked (float32); the x axes from the first run."""
-    signals = [c for c in TRACE_COLUMNS if c not in ("time_s",)]
     mats: dict[str, np.ndarray] = {}
     x: dict[str, np.ndarray] = {}
-    for i, frame in enumerate(_read_many(layout, run_ids)):
+    for i, arrays in enumerate(_read_many(layout, run_ids, frames=False)):
         if i == 0:
-            n = len(frame)
-            mats = {s: np.full((len(run_ids), n), np.nan, dtype=np.float32) for s in signals if s in frame}
-            x = {"time_s": frame["time_s"].to_numpy(), "engine_speed_rpm": frame["engine_speed_rpm"].to_numpy()}
-        if len(frame) != len(x["time_s"]):
+            n = len(arrays["time_s"])
+            mats = {s: np.full((len(run_ids), n), np.nan, dtype=np.float32) for s in arrays if s != "time_s"}
+            x = {"time_s": arrays["time_s"], "engine_speed_rpm": arrays["engine_speed_rpm"]}
+        if len(arrays["time_s"]) != len(x["time_s"]):
             continue      # another output grid (cannot happen within one study): left out of the bands
         for s in mats:
-            mats[s][i] = frame[s].to_numpy(dtype=np.float32)
+            mats[s][i] = arrays[s]
     return x, mats
 
 

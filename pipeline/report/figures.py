@@ -30,6 +30,7 @@ X_LABELS = {"engine_speed_rpm": "engine speed [rpm]", "time_s": "time [s]"}
 STATUS_COLOURS = {"regulating": "#1f77b4", "not regulating": "#ff7f0e", "oscillating": "#d62728",
                   "failed": "#000000"}
 WIDTH_IN = 11.0
+MAP_MAX_POINTS = 3000
 
 
 @dataclass(frozen=True)
@@ -248,6 +249,13 @@ def scatter_matrix(fig_id: str, runs: pd.DataFrame, factors: list[str], metrics:
                      np.where(runs.get("oscillating", pd.Series(False, index=runs.index)).fillna(False).astype(bool),
                               "oscillating",
                               np.where(runs["regulated_pressure_pa"].isna(), "not regulating", "regulating")))
+    # beyond MAP_MAX_POINTS regulating runs, every k-th of them is drawn (all the others always)
+    drawn = np.ones(len(runs), dtype=bool)
+    regulating = np.flatnonzero(state == "regulating")
+    if len(regulating) > MAP_MAX_POINTS:
+        drawn[regulating] = False
+        drawn[regulating[:: math.ceil(len(regulating) / MAP_MAX_POINTS)]] = True
+        caption += f" {int(drawn[regulating].sum())} of the {len(regulating)} regulating runs are drawn."
     data = []
     for i, metric in enumerate(metrics):
         _, unit, scale = display_unit(metric)
@@ -259,14 +267,14 @@ def scatter_matrix(fig_id: str, runs: pd.DataFrame, factors: list[str], metrics:
             ax = axes[i, j]
             xv = runs[factor].to_numpy(dtype=float)
             for name, colour in STATUS_COLOURS.items():
-                rows = state == name
+                rows = (state == name) & drawn
                 if not rows.any():
                     continue
                 # a failed run has no metrics: drawn on the lower edge; an undefined metric of a run
                 # that ran (no regulated pressure without regulation) is not drawn
                 yy = np.full(rows.sum(), floor) if name == "failed" else y[rows]
                 ax.scatter(xv[rows], yy, s=8 if name != "failed" else 18, color=colour,
-                           marker="x" if name == "failed" else "o", label=f"{name} ({int(rows.sum())})",
+                           marker="x" if name == "failed" else "o", label=f"{name} ({int((state == name).sum())})",
                            alpha=0.8, linewidths=1)
             if i == len(metrics) - 1:
                 ax.set_xlabel(factor, fontsize=7)
