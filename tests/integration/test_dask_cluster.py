@@ -49,7 +49,6 @@ class Processes:
 
     def stop(self) -> None:
         for proc in reversed(self.procs):                      # workers before their scheduler
-            t0 = time.monotonic()
             if proc.poll() is None:
                 os.kill(proc.pid, signal.SIGTERM)
             try:
@@ -57,7 +56,6 @@ class Processes:
             except subprocess.TimeoutExpired:
                 os.kill(proc.pid, signal.SIGKILL)
                 proc.wait(timeout=10)
-            print("stopped", proc.args[2:4], round(time.monotonic() - t0, 2))
 
 
 class Cluster:
@@ -280,3 +278,50 @@ def test_a_worker_of_another_model_version_is_refused(doe, tmp_path):
 def test_bad_cluster_options_exit_2(doe, args, message):
     done = doe.invoke("run", study_file(doe), *args, rc=2)
     assert message in done.output and not (doe.tmp_path / "results").exists()
+
+
+def test_versions_are_checked_on_the_worker_too():
+    """A worker that joins after the study's check refuses each run itself (pipeline.runner.check_versions)."""
+    from pipeline.runner import VersionMismatch, check_versions, installed_versions
+
+    check_versions(installed_versions())                        # the same versions: runs
+    other = tuple((k, v + "-other") if k == "model" else (k, v) for k, v in installed_versions())
+    with pytest.raises(VersionMismatch, match=r"runs model .* \(the study's process has .*-other\)"):
+        check_versions(other)
+
+
+def test_a_scheduler_that_does_not_answer_exits_3(doe, monkeypatch):
+    from pipeline import cluster
+
+    monkeypatch.setattr(cluster, "CONNECT_TIMEOUT_S", 1.0)
+    address = f"tcp://127.0.0.1:{free_port()}"                  # nothing listens there
+    done = doe.invoke("run", study_file(doe), "--no-rrd", "--backend", "dask", "--scheduler", address, rc=3)
+    assert f"--scheduler {address}: cannot connect" in done.output
+
+
+def test_the_client_keeps_a_bounded_number_of_runs_in_flight():
+    """However many runs, at most max(4, 2 x the cluster's threads) are running and one more is
+    being handed over (pipeline.cluster._stream): the memory of the study's process does not grow with them."""
+    from types import SimpleNamespace
+
+    from pipeline import cluster
+
+    with distributed.Client(processes=False, n_workers=1, threads_per_worker=2, dashboard_address=None,
+                            set_as_default=False) as client:
+        submitted, consumed, peak = [0], 0, 0
+        real_submit = client.submit
+
+        def counting_submit(*args, **kwargs):
+            submitted[0] += 1
+            return real_submit(*args, **kwargs)
+
+        client.submit = counting_submit
+        tasks = [SimpleNamespace(run_case=SimpleNamespace(run_id=f"{i:016x}")) for i in range(60)]
+        results = []
+        for result in cluster._stream(client, lambda t: t.run_case.run_id, tasks):
+            peak = max(peak, submitted[0] - consumed)
+            consumed += 1
+            results.append(result)
+    assert sorted(results) == sorted(t.run_case.run_id for t in tasks)      # every task once
+    # in flight: the limit, plus the one result being handed to the caller
+    assert peak == max(cluster._MIN_IN_FLIGHT, 2 * 2) + 1 and submitted[0] == 60
