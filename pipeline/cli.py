@@ -261,7 +261,9 @@ def _summary(study: Study, layout: store.StudyLayout, outcome) -> None:
         typer.echo(f"  ... {len(outcome.failed) - 10} more in runs.parquet")
     if outcome.restored:
         typer.echo(f"{outcome.restored} run(s) of this design taken back from archive/ (not run again)")
-    if outcome.archived:
+    if outcome.archived and layout is None:        # an object store: show and clean need a local copy
+        typer.echo(f"{outcome.archived} run(s) no longer in the design moved to archive/ (nothing deleted)")
+    elif outcome.archived:
         typer.echo(f"{outcome.archived} run(s) no longer in the design moved to archive/ (nothing deleted; "
                    f"vdop-doe show {layout.root} --all-runs lists them, vdop-doe clean {layout.root} "
                    "--keep-current removes them)")

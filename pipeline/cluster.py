@@ -213,6 +213,12 @@ class ObjectStore:
         return {name.rsplit("/", 1)[-1]: int(info.get("size") or 0) for name, info in found.items()
                 if info.get("type") == "file"}
 
+    def remove(self, rel: str) -> None:
+        try:
+            self.fs.rm_file(self.path(rel))
+        except FileNotFoundError:
+            pass
+
     def move(self, src: str, dst: str) -> None:
         self.fs.mv(self.path(src), self.path(dst))
 
@@ -231,6 +237,8 @@ def _compute_and_put(task: RunTask) -> Computed:
     run_id = computed.record["run_id"]
     if computed.series is not None:
         target.put(f"timeseries/{run_id}.parquet", computed.series)
+    else:
+        target.remove(f"timeseries/{run_id}.parquet")            # no stale series for a failure
     target.put(f"records/{run_id}.json", _record_bytes(computed.record))
     return Computed(computed.record)
 

@@ -249,8 +249,16 @@ def test_workers_write_an_object_store(doe, cluster, loky, s3, monkeypatch):
                                   check_exact=True)
     series = pd.read_parquet(f"{url}/small/timeseries").sort_values(["run_id", "time_s"], kind="stable")
     pd.testing.assert_frame_equal(series.reset_index(drop=True), doe.timeseries(loky), check_exact=True)
-    again = doe.cli("run", path, "--backend", "dask", "--scheduler", cluster.address, "--out", url, rc=0)
-    assert "0 run now, 8 already done" in again.stdout          # resumes from the store's records
+    # a narrower design: nothing runs (resumed from the store's records), the other runs move to archive/
+    fewer = ("--set", "factors={spool.spring_rate: {scale: [0.8]}, ring.spring_rate: {scale: [0.5, 1, 1.5, 2]}}")
+    again = doe.cli("run", path, *fewer, "--backend", "dask", "--scheduler", cluster.address, "--out", url, rc=0)
+    assert "0 run now, 4 already done" in again.stdout and "4 run(s) no longer in the design moved" in again.stdout
+    kept = set(pd.read_parquet(f"{url}/small/runs.parquet")["run_id"])
+    assert set(pd.read_parquet(f"{url}/small/timeseries")["run_id"]) == kept and len(kept) == 4
+    back = doe.cli("run", path, "--backend", "dask", "--scheduler", cluster.address, "--out", url, rc=0)
+    assert "0 run now, 8 already done" in back.stdout and "4 run(s) of this design taken back" in back.stdout
+    pd.testing.assert_frame_equal(doe.comparable(pd.read_parquet(f"{url}/small/runs.parquet")),
+                                  doe.comparable(pd.read_parquet(loky / "runs.parquet")), check_exact=True)
 
 
 def test_a_worker_of_another_model_version_is_refused(doe, tmp_path):
@@ -275,7 +283,8 @@ def test_a_worker_of_another_model_version_is_refused(doe, tmp_path):
     (("--out", "s3://bucket/prefix"), "allowed: --backend dask, or a folder path"),
     (("--backend", "dask", "--out", "file://host/x"), "allowed: file:///absolute/path"),
 ])
-def test_bad_cluster_options_exit_2(doe, args, message):
+def test_bad_cluster_options_exit_2(doe, args, message, monkeypatch):
+    monkeypatch.chdir(doe.tmp_path)
     done = doe.invoke("run", study_file(doe), *args, rc=2)
     assert message in done.output and not (doe.tmp_path / "results").exists()
 
@@ -294,6 +303,7 @@ def test_a_scheduler_that_does_not_answer_exits_3(doe, monkeypatch):
     from pipeline import cluster
 
     monkeypatch.setattr(cluster, "CONNECT_TIMEOUT_S", 1.0)
+    monkeypatch.chdir(doe.tmp_path)
     address = f"tcp://127.0.0.1:{free_port()}"                  # nothing listens there
     done = doe.invoke("run", study_file(doe), "--no-rrd", "--backend", "dask", "--scheduler", address, rc=3)
     assert f"--scheduler {address}: cannot connect" in done.output
