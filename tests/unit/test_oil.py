@@ -12,7 +12,7 @@ def walther_pump(reference_path):
 
 
 def test_110c_reproduces_the_reference_oil(walther_pump, reference_pump):
-    """The reference set's 7.95 cSt / 797.5 kg/m3 are 5W-30 at 110 C (spec §4 description)."""
+    """The reference set's 7.95 cSt / 797.5 kg/m3 are 5W-30 at 110 C (its description)."""
     assert walther_pump.oil.viscosity_m2s == pytest.approx(reference_pump.oil.kinematic_viscosity, rel=2e-3)
     assert walther_pump.oil.density_kgm3 == pytest.approx(reference_pump.oil.density, rel=1e-4)
 
@@ -47,3 +47,13 @@ def test_density_next_to_a_temperature_is_refused(reference_pump, walther_pump):
         with_overrides(walther_pump, {"oil.density_15c": None})
     warm = with_overrides(walther_pump, {"oil.temperature_c": 20.0}).oil
     assert warm.density_kgm3 == pytest.approx(850.0 * (1 - 6.5e-4 * 5.0), rel=1e-12)
+
+
+def test_the_walther_pump_is_the_reference_pump_but_for_its_oil(walther_pump, reference_pump):
+    """reference_walther.yaml differs from reference.yaml only in how it gives the oil."""
+    import dataclasses
+
+    for section in ("geometry", "circuit", "spool", "valve", "orifice", "ring", "per_unit"):
+        assert getattr(walther_pump, section) == getattr(reference_pump, section), section
+    assert dataclasses.replace(walther_pump, oil=reference_pump.oil, name=reference_pump.name,
+                               description=reference_pump.description) == reference_pump
