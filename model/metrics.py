@@ -132,7 +132,7 @@ def run_metrics(frame: pd.DataFrame, steps: Mapping[str, np.ndarray], *, pressur
 
     Parameters
     ----------
-    frame : output-grid time series (spec §7 columns)
+    frame : output-grid time series (the columns of docs/model.md, "Outputs and metrics")
     steps : the samples of the continuous solution, increasing in time: the solver's steps and the
         dense output inside them (see the module docstring), as arrays time_s, gallery_pressure_pa,
         ring_position_m, eccentricity_pu, valve_opening_pu and optionally

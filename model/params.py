@@ -364,7 +364,7 @@ def _section_fields(cls: type) -> list[str]:
 
 
 def pump_from_dict(data: Mapping[str, Any], source: str | None = None) -> Pump:
-    """Build a :class:`Pump` from a mapping with the spec §4 keys; errors name ``source``."""
+    """Build a :class:`Pump` from a mapping with the pump-file keys (configs/pumps/reference.yaml); errors name ``source``."""
     try:
         return _pump_from_dict(data)
     except ParameterError as err:
@@ -515,7 +515,7 @@ def load_pump(path: str | Path) -> Pump:
 
 
 def to_dict(pump: Pump) -> dict[str, Any]:
-    """Plain mapping with the spec §4 keys (round-trips through :func:`pump_from_dict`)."""
+    """Plain mapping with the pump-file keys (configs/pumps/reference.yaml) (round-trips through :func:`pump_from_dict`)."""
     out: dict[str, Any] = {"name": pump.name, "description": pump.description}
     for name in SECTIONS:  # sections are flat: a shallow copy (dataclasses.asdict deep-copies, ~0.3 ms a pump)
         section = getattr(pump, name)

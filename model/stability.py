@@ -1,4 +1,4 @@
-"""Linear stability at a speed: eigenvalues of the linearised system at static equilibrium (spec §5).
+"""Linear stability at a speed: eigenvalues of the linearised system at static equilibrium (docs/model.md, "Known behaviour of the reference set").
 
 A body resting on a stop at equilibrium is held there (its two states drop out); the Jacobian of
 the free states is taken by central differences of the same right-hand side the solvers use.

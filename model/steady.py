@@ -73,7 +73,7 @@ def check_speeds(pump, speeds_rpm) -> np.ndarray:
 
 
 def characteristic(system: PumpSystem, speeds_rpm) -> pd.DataFrame:
-    """Steady operating points for a list of speeds, with the spec §7 columns (no time).
+    """Steady operating points for a list of speeds, with the time-series columns of docs/model.md (no time).
 
     Speeds must be >= 0 rpm (ValueError); above ``geometry.max_speed_rpm`` it warns
     (:class:`ModelRangeWarning`), see :func:`check_speeds`.

@@ -147,7 +147,7 @@ OUTPUT_UNITS = {
 
 def output_frame(system: PumpSystem, time_s, engine_speed_rpm, states,
                  operating_point: OperatingPoint | None = None) -> "pd.DataFrame":
-    """The spec §7 time-series columns from states (n x 4) at the given speeds (SI + pu).
+    """The time-series columns of docs/model.md ("Outputs and metrics") from states (n x 4) at the given speeds (SI + pu).
 
     Two more columns show where the valve-window law holds: ``valve_window_velocity_ms``, the
     mean velocity Q_c / A(h) in the uncovered window [m/s], and ``valve_window_bernoulli_ratio``,

@@ -8,7 +8,7 @@ Two kinds of file share one layout:
 
 Entities are signal-first, ``/<signal>/<run>``, so that a view with ``origin="/<signal>"``
 overlays every run of that signal. Values are logged in display units (bar, L/min, pu, rpm, W),
-converted once here from the SI columns of the time series (spec §7). The time line
+converted once here from the SI columns of the time series (docs/model.md, "Outputs and metrics"). The time line
 ``sim_time`` is the simulated time as integer-nanosecond durations.
 
 Rerun is a view of the data, never its only copy: everything logged here is also in Parquet.

@@ -51,7 +51,7 @@ RESULTS_DIR = "results"
 _SAFE_COMPONENT = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,99}$")
 _TMP_MARK = ".tmp-"
 
-# spec §7 per-run metrics, in table order; int and bool columns get nullable dtypes so that a
+# per-run metrics (docs/model.md, "Outputs and metrics"), in table order; int and bool columns get nullable dtypes so that a
 # failed run's missing value stays missing (never 0 or False)
 METRIC_COLUMNS = (
     "cracking_speed_rpm", "onset_speed_rpm", "regulated_pressure_pa", "max_gallery_pressure_pa",

@@ -5,7 +5,7 @@ the landmarks (cracking and onset speed, plateau, e, P_g and drive power at 4000
 independent static solution written apart from model/steady.py (tests/integration/
 independent_static.py: one three-residual system solved by MINPACK's hybrid method, on the
 vectorised sub-models), so that the checks follow whatever parameters the reference set is
-calibrated to; and the spec §3 fact that the thesis' own damping formula gives a limit cycle.
+calibrated to; and the fact (docs/model.md, "Known behaviour of the reference set") that the thesis' own damping formula gives a limit cycle.
 
 Tolerances of the landmarks: the cracking speed is exact to 1e-6 (the spool is held until it
 cracks, so the ramp's state there is static); the rest carry the 5.5 rpm/s ramp's quasi-static lag,

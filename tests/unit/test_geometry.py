@@ -47,7 +47,7 @@ def test_displacement_zero_when_concentric_and_table_interpolates(reference_pump
 
 
 def test_pump_flow_at_1800_rpm_gives_3_bar_gallery(reference_pump):
-    """The spec §4 landmark: at full eccentricity and 1800 rpm the gallery sees ~3.0 bar."""
+    """A landmark of the model-1.1.0 reference set: at full eccentricity and 1800 rpm the gallery sees ~3.0 bar."""
     from model.circuit import gallery_pressure
     g = reference_pump.geometry
     q = pump_flow(displacement_integrated(g.max_eccentricity, g), 1800.0)

@@ -59,7 +59,7 @@ def strict_rerun():
 
 
 def synthetic_timeseries(run_id: str, *, n_rows: int = 120, seed: int = 0, dt_s: float = 0.1) -> pd.DataFrame:
-    """A spec §7 table: pressure rising with speed up to 3 bar, eccentricity falling after, plus noise."""
+    """A time-series table: pressure rising with speed up to 3 bar, eccentricity falling after, plus noise."""
     rng = np.random.default_rng(seed)
     time_s = np.arange(n_rows) * dt_s  # 0.1 s steps are not exact in binary: exercises rounding
     speed_rpm = 800.0 + 40.0 * time_s

@@ -1,4 +1,4 @@
-"""Linearised stability (spec §5) agrees with spec §3: reference damping stable, eq 2.14 damping not.
+"""Linearised stability (docs/model.md, "Known behaviour of the reference set"): reference damping stable, eq 2.14 damping not.
 
 On the set those facts are stated for (conftest's ``pinned_pump``, the reference set of model 1.1.0
 with the default window law): the calibrated shipped set's eq-2.14 cycle is slower (~90 Hz).
@@ -15,7 +15,7 @@ from model.system import PumpSystem
 def test_reference_set_is_stable_and_stiff(pinned_system, speed):
     lam = eigenvalues(pinned_system, speed)
     assert len(lam) == 4 and np.all(lam.real < 0)
-    assert lam.real.min() < -5e3                     # stiff: spec §3 quotes ~ -2e4 1/s
+    assert lam.real.min() < -5e3                     # stiff: ~ -2e4 1/s (docs/model.md)
 
 
 @pytest.mark.parametrize("speed", [2500.0, 4000.0])
@@ -25,7 +25,7 @@ def test_thesis_damping_is_unstable_at_a_couple_hundred_hertz(pinned_pump, speed
     growing = lam[lam.real > 0]
     assert len(growing) == 2
     freq_hz = abs(growing[0].imag) / (2 * np.pi)
-    assert 100 < freq_hz < 300                        # spec §3: a 200-250 Hz limit cycle
+    assert 100 < freq_hz < 300                        # a limit cycle of a few hundred Hz
 
 
 def test_below_cracking_both_parts_rest_on_stops(pinned_system, reference_system):

@@ -1,7 +1,7 @@
 """Study files: the shipped studies, whole-file validation and overrides (pipeline/study.py).
 
 Expected values come from the issue and the thesis (§3.4: base, 0.5, 1.5 and 2 times the base
-value on a 0 -> 3000 rpm ramp in 50 s) and from the reference pump file (spec §4).
+value on a 0 -> 3000 rpm ramp in 50 s) and from the reference pump file.
 """
 from __future__ import annotations
 

@@ -63,7 +63,7 @@ def test_operating_point_conserves_flow_and_pressure(reference_pump, law):
 
 
 def test_spool_equilibrium_pressure_is_preload_over_area(pinned_system):
-    """Cracking: P_g A_s = k_s x_s0 -> ~3.0 bar on the reference set of model 1.1.0 (spec §4)."""
+    """Cracking: P_g A_s = k_s x_s0 -> ~3.0 bar on the reference set of model 1.1.0."""
     s = pinned_system.pump.spool
     assert s.spring_rate * s.precompression / s.area == pytest.approx(2.9975e5, rel=1e-4)
 

@@ -104,7 +104,7 @@ def test_split_closed_valve_passes_nothing(reference_pump):
 
 
 def test_thesis_damping_formula_eq_2_14(reference_pump):
-    """b_s = contact area * nu * rho / clearance ~ 0.24 N s/m on the reference set (spec §3)."""
+    """b_s = contact area * nu * rho / clearance ~ 0.24 N s/m on the reference set (docs/model.md, "Departures from the thesis")."""
     pump = with_overrides(reference_pump, {"spool.damping": None, "ring.damping": None})
     assert pump.spool_damping == pytest.approx(np.pi * 0.012 * 0.015 * 7.95e-6 * 797.5 / 15e-6, rel=1e-12)
     assert pump.spool_damping == pytest.approx(0.24, abs=0.005)
