@@ -108,16 +108,32 @@ def connect(scheduler: str | None, jobs: int) -> Iterator[Any]:
         yield client
 
 
-def _worker_versions() -> tuple[tuple[str, str], ...]:
-    return installed_versions()
-
-
 def check_cluster_versions(client: Any) -> None:
-    """Raise :class:`VersionMismatch` naming the first worker whose vdop-doe or model differs."""
+    """Raise :class:`VersionMismatch` naming the first worker whose vdop-doe or model differs.
+
+    The probe is sent by value (a local function), so that a worker with another vdop-doe, or
+    none, still answers it."""
+
+    def probe() -> list[list[str]]:
+        from importlib import metadata
+
+        try:
+            package = metadata.version("vdop-doe")
+        except metadata.PackageNotFoundError:
+            package = "not installed"
+        try:
+            import model
+
+            model_version = model.MODEL_VERSION
+        except ImportError:
+            model_version = "not installed"
+        return [["vdop-doe", package], ["model", model_version]]
+
     mine = installed_versions()
-    for address, theirs in sorted(client.run(_worker_versions).items()):
-        if tuple(map(tuple, theirs)) != mine:
-            raise VersionMismatch(version_mismatch_text(dict(mine), dict(map(tuple, theirs)), address))
+    for address, theirs in sorted(client.run(probe, on_error="return").items()):
+        have = dict(map(tuple, theirs)) if isinstance(theirs, list) else {"vdop-doe": f"unknown ({theirs!r})"[:120]}
+        if tuple(have.items()) != mine:
+            raise VersionMismatch(version_mismatch_text(dict(mine), have, address))
 
 
 def _stream(client: Any, fn: Callable, tasks: Iterable[RunTask]) -> Iterator[Any]:

@@ -1,7 +1,9 @@
 """Run a study: parallel execution (joblib loky, or Dask), failure capture, resume.
 
 Each run is one task that simulates, writes its time series and then its record (both atomic,
-see :mod:`pipeline.store`) and returns a small outcome for the progress line.  Finished runs are
+see :mod:`pipeline.store`) and returns a small outcome for the progress line.  On a Dask cluster
+(:mod:`pipeline.cluster`) a worker may instead return the run's record and files' bytes
+(:func:`compute`) for this process to write with the same atomic store (:func:`store_computed`).  Finished runs are
 skipped on the next invocation because their records exist; ``runs.parquet`` is rebuilt from
 the records at the end of every invocation (also after Ctrl-C or an error), so it never depends
 on worker count, completion order or on having resumed.
