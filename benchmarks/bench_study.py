@@ -30,14 +30,9 @@ import yaml
 
 REPO = Path(__file__).resolve().parents[1]
 
-FACTORS = {  # +-30 % around the reference values (configs/lhs.yaml)
-    "spool.spring_rate": {"range": [2800.0, 5200.0]},
-    "spool.precompression": {"range": [6.0e-3, 11.0e-3]},
-    "ring.spring_rate": {"range": [1.4e4, 2.6e4]},
-    "ring.precompression": {"range": [1.4e-3, 2.6e-3]},
-    "orifice.diameter": {"range": [0.85e-3, 1.55e-3]},
-    "valve.hole_diameter": {"range": [1.05e-3, 1.95e-3]},
-}
+FACTORS = {key: {"scale_range": [0.7, 1.3]} for key in (   # +-30 % around the reference values (configs/lhs.yaml)
+    "spool.spring_rate", "spool.precompression", "ring.spring_rate", "ring.precompression", "orifice.diameter",
+    "valve.hole_diameter")}
 
 
 def study_yaml(folder: Path, name: str, runs: int, jobs: int) -> Path:

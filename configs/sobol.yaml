@@ -13,12 +13,12 @@ scenario:
   profile: {kind: ramp, start_rpm: 0, end_rpm: 3000, duration_s: 50}
   output_rate_hz: 10
 factors:
-  spool.spring_rate: {range: [3200.0, 4800.0]}        # base 4000 N/m
-  spool.precompression: {range: [6.78e-3, 10.17e-3]}  # base 8.475e-3 m
-  ring.spring_rate: {range: [1.6e4, 2.4e4]}           # base 2.0e4 N/m
-  ring.precompression: {range: [1.6e-3, 2.4e-3]}      # base 2.0e-3 m
-  orifice.diameter: {range: [0.96e-3, 1.44e-3]}       # base 1.2e-3 m
-  valve.hole_diameter: {range: [1.2e-3, 1.8e-3]}      # base 1.5e-3 m
+  spool.spring_rate: {scale_range: [0.8, 1.2]}
+  spool.precompression: {scale_range: [0.8, 1.2]}
+  ring.spring_rate: {scale_range: [0.8, 1.2]}
+  ring.precompression: {scale_range: [0.8, 1.2]}
+  orifice.diameter: {scale_range: [0.8, 1.2]}
+  valve.hole_diameter: {scale_range: [0.8, 1.2]}
 design: {name: saltelli, samples: 1024, second_order: true}
 seed: 20131
 jobs: -1

@@ -40,7 +40,7 @@ STUDY_KEYS = ("name", "description", "pump", "scenario", "factors", "design", "s
               "solver_options", "timeout_s", "measured", "rrd_per_run")
 _REQUIRED = ("name", "pump", "scenario", "design")
 SCENARIO_KEYS = ("profile", "output_rate_hz")
-FACTOR_KINDS = ("scale", "values", "range")
+FACTOR_KINDS = ("scale", "values", "range", "scale_range")
 SAFE_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,99}$")
 DEFAULT_SOLVER = "reference"
 MEASURED_COLUMNS = {"gallery_pressure_pa": 1.0, "gallery_pressure_bar": 1.0e5}   # -> Pa
@@ -370,7 +370,7 @@ class _Loader(ScalarChecks):
                                     "spool.spring_rate" + _did_you_mean(key, allowed))
         if not isinstance(spec, dict) or len([k for k in spec if k in FACTOR_KINDS]) != 1 or len(spec) != 1:
             raise self.error(where, f"got {spec!r}; allowed: exactly one of scale: [multipliers], "
-                                    "values: [numbers], range: [lo, hi]")
+                                    "values: [numbers], range: [lo, hi], scale_range: [lo, hi] (multipliers)")
         kind, levels = next(iter(spec.items()))
         if not isinstance(levels, list) or not levels:
             raise self.error(f"{where}.{kind}", f"got {levels!r}; allowed: a non-empty list of numbers")
@@ -380,23 +380,27 @@ class _Loader(ScalarChecks):
         if len(set(levels)) != len(levels):
             raise self.error(f"{where}.{kind}", f"got {levels!r}; allowed: distinct levels")
         base = get_value(pump, key)
-        if base is None and kind == "scale":
-            raise self.error(f"{where}.scale", f"the base value of {key} is null; give 'values' instead")
+        if base is None and kind in ("scale", "scale_range"):
+            raise self.error(f"{where}.{kind}", f"the base value of {key} is null; give "
+                                                f"'{'values' if kind == 'scale' else 'range'}' instead")
+        if kind == "scale_range" and not base > 0:
+            raise self.error(f"{where}.scale_range", f"the base value of {key} is {base:g}; multipliers of it "
+                                                     "need a base > 0; give 'range' instead")
         if kind == "scale":
             absolute = [float(s) * base for s in levels]
         elif kind == "values":
             absolute = [float(v) for v in levels]
-        else:
+        else:   # range, or scale_range: the same bounds as multiples of the base value
             if len(levels) != 2 or not levels[0] < levels[1]:
-                raise self.error(f"{where}.range", f"got {levels!r}; allowed: [lo, hi] with lo < hi")
-            absolute = [float(v) for v in levels]
+                raise self.error(f"{where}.{kind}", f"got {levels!r}; allowed: [lo, hi] with lo < hi")
+            absolute = [float(v) * (base if kind == "scale_range" else 1.0) for v in levels]
         for v in absolute:
             try:
                 with_overrides(pump, {key: v})
             except ParameterError as err:
                 raise self.error(f"{where}.{kind}", f"level {v:g} is not a valid {key}: {err.detail}") from None
         base_value = float(base) if base is not None else math.nan
-        if kind == "range":
+        if kind in ("range", "scale_range"):
             return Factor(key, base_value, bounds=(absolute[0], absolute[1]))
         return Factor(key, base_value, levels=tuple(absolute),
                       scales=tuple(float(s) for s in levels) if kind == "scale" else None)

@@ -214,7 +214,10 @@ def test_the_shipped_morris_study_analyses_the_regulated_pressure(in_tmp):
     table = pd.read_parquet("results/morris/sensitivity.parquet")
     mu_star = table[(table["metric"] == "regulated_pressure_pa") & (table["index"] == "mu_star")]
     assert len(mu_star) >= 8 and (mu_star["n_runs"] == len(pd.read_parquet("results/morris/runs.parquet"))).all()
-    # the spool preload force sets the regulated pressure: spool parameters lead, damping does not matter
-    ranked = list(mu_star.sort_values("value", ascending=False)["factor"])
-    assert set(ranked[:3]) == {"spool.diameter", "spool.spring_rate", "spool.precompression"}
-    assert set(ranked[-2:]) == {"spool.damping", "ring.damping"}
+    # eq 2.6 at equilibrium, P_g A_s = k_s (x_s0 + x_s): a stiffer or more preloaded spring raises the
+    # regulated pressure, a larger spool lowers it; the regulated pressure is a static property, so the
+    # damping (a dynamic term) hardly moves it
+    effect = table[(table["metric"] == "regulated_pressure_pa") & (table["index"] == "mu")].set_index("factor")["value"]
+    assert effect["spool.spring_rate"] > 0 and effect["spool.precompression"] > 0 and effect["spool.diameter"] < 0
+    ranked = mu_star.set_index("factor")["value"]
+    assert max(ranked["spool.damping"], ranked["ring.damping"]) < 1e-3 * ranked.max()

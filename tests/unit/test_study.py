@@ -146,3 +146,19 @@ def test_overrides_reach_nested_and_dotted_keys(doe):
 def test_bad_override_is_a_study_error():
     with pytest.raises(StudyError, match="KEY=VALUE"):
         parse_overrides(["scenario"])
+
+
+def test_scale_range_is_a_range_in_multiples_of_the_base_value(doe):
+    """scale_range: [lo, hi] is range: [lo x base, hi x base]: same bounds, same run ids."""
+    from model.params import get_value, load_pump
+
+    base = get_value(load_pump(doe.pump_file), "ring.spring_rate")
+    design = {"name": "latin_hypercube", "samples": 4}
+    by_scale = load_study(doe.write_study("a.yaml", factors={"ring.spring_rate": {"scale_range": [0.8, 1.2]}},
+                                          design=design))
+    by_value = load_study(doe.write_study("b.yaml", factors={"ring.spring_rate": {"range": [0.8 * base, 1.2 * base]}},
+                                          design=design))
+    assert by_scale.factors[0].bounds == pytest.approx((0.8 * base, 1.2 * base), rel=1e-15)
+    assert [rc.run_id for rc in by_scale.run_cases()] == [rc.run_id for rc in by_value.run_cases()]
+    with pytest.raises(StudyError, match=r"factors.ring.spring_rate.scale_range: got \[1.2, 0.8\]"):
+        load_study(doe.write_study("c.yaml", factors={"ring.spring_rate": {"scale_range": [1.2, 0.8]}}, design=design))
