@@ -35,7 +35,10 @@ call per run:
   event located by Illinois root finding on the step's dense output; the integration restarts
   there after the transition (snap onto the stop with zero velocity, hold while the force pushes
   into the stop, release the instant it reverses).  Nothing is clipped after the fact; there is
-  no penalty spring.
+  no penalty spring.  As in the reference (its ``first_step``), the first step after an event is
+  at most the step as taken up to the event: a root early in a long step -- a body snapped onto a
+  stop while its force still points away, whose lift-off the long step cannot resolve -- shrinks
+  the next step instead of being found again at the same instant.
 * **Profile knots** -- every piece of the piecewise-linear speed is its own segment, so a kink or
   jump of the speed never lies inside a step.
 * **Outputs** -- the output grid from the dense output; every accepted step (time, state); the
@@ -864,6 +867,11 @@ def _build(kernels_digest: str):
                     y[:] = y_new
                     ev_t, ev_c, nev = _transition(y, t_end, seg[1] + seg[2] * (t_end - seg[0]), mode, fired, m_ev,
                                                   ev_kind, ev_body, skip, lower, upper, table, kc, ev_t, ev_c, nev)
+                    # restart with the step as taken up to the event (the reference's first_step), not
+                    # the one proposed for the whole step: a body snapped onto a stop whose force still
+                    # points away is left free, and the cubic of a step far longer than its lift-off
+                    # dives below the stop at once -- the same hit again, ~1e-11 s later, each time
+                    ctl[_H] = min(ctl[_H], t_end - t)
                     t = t_restart = t_end
                     fresh = need_jac = True
                 else:

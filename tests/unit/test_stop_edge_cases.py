@@ -1,10 +1,10 @@
 """Edge cases of the stop semantics, the start of a profile and the model's speed range.
 
-Each test here failed on the code before the fix it checks (issue 11's defects).  Expected
-values: the definition of a saturated integrator (docs/model.md: held while the force pushes into
-the stop, released when it points away), the other solver (model/fast.py and model/solver.py are
-two implementations of the same semantics), and closed forms of the circuit law where a part is
-still held (Q_c = 0, so P_g = c0 + c1 Q_pump).
+Each test here failed on the code before the fix it checks (issue 11's defects; the fast solver's
+restart after a stop hit).  Expected values: the definition of a saturated integrator
+(docs/model.md: held while the force pushes into the stop, released when it points away), the
+other solver (model/fast.py and model/solver.py are two implementations of the same semantics),
+and closed forms of the circuit law where a part is still held (Q_c = 0, so P_g = c0 + c1 Q_pump).
 """
 from __future__ import annotations
 
@@ -157,3 +157,43 @@ def test_characteristic_warns_above_the_inlet_filling_speed(reference_system, re
         characteristic(PumpSystem(geared), [4500.0])
     fast = simulate(reference_pump, Scenario(ramp(5000, 6500, 1.0)), solver="fast")
     assert fast.status == "ok" and "above geometry.max_speed_rpm = 6000 rpm" in fast.message
+
+
+# seconds 269-285 of configs/profiles/dyno_like_speed.csv (1 Hz knots), from t = 0: a slow-down
+# through the speed where the spool comes back to its lower stop (t ~ 14.22 s)
+DYNO_SLOWDOWN = table(np.arange(17.0), [1338, 1328, 1302, 1275, 1241, 1220, 1196, 1186, 1164, 1154, 1124, 1093,
+                                        1059, 1043, 1016, 1014, 1005])
+# design 0 of the +-10 % Latin hypercube of the calibrated set that ended 'chattering' in the fast
+# solver (spool/ring springs and preloads, jet and hole); on the pinned fixture pump with the
+# combined window law this is exactly configs/pumps/reference.yaml with these values
+CHATTER_DESIGN = {"valve.flow_law": "combined", "spool.spring_rate": 17085.385620719324,
+                  "spool.precompression": 0.0010323084414480398, "ring.spring_rate": 5465.866792340182,
+                  "ring.precompression": 0.006599692372828386, "orifice.diameter": 0.002269157352560223,
+                  "valve.hole_diameter": 0.004153637778561326}
+
+
+def test_fast_solver_restarts_after_a_stop_hit_with_the_step_taken_up_to_it():
+    """The spool reaches its lower stop while tracking its quasi-static equilibrium with ~0.5 s steps.
+    The fast solver located the hit a few ms early, where the static force at the stop still
+    pointed away (+2.4e-4 N, far above the 7e-11 N release margin): snapped onto the stop and left
+    free, it restarted with the ~0.55 s step its controller had proposed for the whole step, whose
+    collocation cubic dives below the stop 2e-11 s in -- the same hit again, ~1e6 times (on the full
+    dyno cycle 'too many stop events near t=283.2 s'; here ~1.9 M restarts, 13 s).  Like the
+    reference (solver.integrate's first_step), it now restarts with the step as taken up to the
+    event, so a spurious root early in a long step shrinks the next one.  Expected: the reference
+    solver (scipy Radau at rtol 1e-6): the same events -- the spool held from its hit on -- and the
+    P_g, e, h series within the 0.005 pu accuracy target."""
+    pump = with_overrides(load_pump(FIXTURE_PUMP), CHATTER_DESIGN)
+    scenario = Scenario(DYNO_SLOWDOWN, 10.0)
+    ref = simulate(pump, scenario, solver="reference")
+    # the wall-time limit turns a relapse into a 'timeout' within seconds (the run takes ~0.01 s)
+    fast = simulate(pump, scenario, solver="fast", wall_time_limit_s=5.0)
+    assert ref.status == "ok", ref.message
+    assert fast.status == "ok", fast.message
+    # rtol 1e-4 against 1e-6: fewer steps than the reference (~100 against ~340; 1.9 M before)
+    assert fast.steps < ref.steps
+    assert [n for _, n in fast.events] == [n for _, n in ref.events] == ["ring hits lower stop",
+                                                                         "spool hits lower stop"]
+    assert fast.events[1][0] == pytest.approx(ref.events[1][0], abs=1e-3)
+    for col in ("gallery_pressure_pu", "eccentricity_pu", "valve_opening_pu"):
+        assert np.abs(fast.timeseries[col] - ref.timeseries[col]).max() <= 0.005, col
