@@ -191,9 +191,14 @@ class Oil(_Checked):
         return self.viscosity_m2s * self.density_kgm3
 
 
+# the circuit polynomials the kernels evaluate: c0 + c1 Q + c2 Q^2 + c3 Q^3 at most
+MAX_COEFFICIENTS = 4
+
+
 def _coefficients(key: str, value: Any, n_min: int) -> tuple[float, ...]:
-    if not isinstance(value, (list, tuple)) or len(value) < n_min:
-        raise ParameterError(key, f"got {value!r}; allowed: a list of >= {n_min} numbers (c0, c1, ...)")
+    if not isinstance(value, (list, tuple)) or not n_min <= len(value) <= MAX_COEFFICIENTS:
+        raise ParameterError(key, f"got {value!r}; allowed: a list of {n_min} to {MAX_COEFFICIENTS} numbers "
+                                  f"(c0, c1, ...: polynomials up to degree {MAX_COEFFICIENTS - 1})")
     meta = dict(lo=None, hi=None, lo_open=False, hi_open=False, integer=False, optional=False, unit="")
     return tuple(_coerce_number(f"{key}[{i}]", v, meta) for i, v in enumerate(value))
 

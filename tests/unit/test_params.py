@@ -68,7 +68,7 @@ BAD_CASES = [
     ("bad flow law", _set("valve", "flow_law", "poiseuile"), "valve.flow_law", r"did you mean 'poiseuille'"),
     ("bad Cd", _set("orifice", "discharge_coefficient", 1.5), "orifice.discharge_coefficient", r"<= 1"),
     ("short polynomial", _set("circuit", "gallery_coefficients", [1.0]), "circuit.gallery_coefficients",
-     r"a list of >= 2 numbers"),
+     r"a list of 2 to 4 numbers"),
     ("boolean as number", _set("spool", "mass", True), "spool.mass", r"got True"),
 ]
 
@@ -105,3 +105,24 @@ def test_override_validates(reference_pump):
         with_overrides(reference_pump, {"spool.mass": -1.0})
     with pytest.raises(ParameterError, match=r"did you mean 'spool.spring_rate'"):
         with_overrides(reference_pump, {"spool.spring_rat": 1.0})
+
+
+def test_a_polynomial_the_kernels_cannot_evaluate_is_refused_when_loaded(reference_pump, tmp_path, doe):
+    """Five gallery coefficients passed validation and then failed in every worker ("kernels carry
+    polynomials up to degree 3"); now the pump file is refused, naming the key, and validate exits 2."""
+    from model.kernels import constants
+
+    data = to_dict(reference_pump)
+    data["circuit"]["gallery_coefficients"] = [-3.04e4, 4.566e8, 0.0, 0.0, 1.0]
+    with pytest.raises(ParameterError, match=r"circuit.gallery_coefficients: .*2 to 4 numbers"):
+        pump_from_dict(data)
+    data["circuit"]["gallery_coefficients"] = [-3.04e4, 4.566e8, 0.0, 1.0]     # degree 3: the kernels take it
+    cubic = pump_from_dict(data)
+    assert constants(cubic, 64).g3 == 1.0
+    pump_file = tmp_path / "five.yaml"
+    text = doe.pump_file.read_text().replace("gallery_coefficients: [-3.04e4, 4.566e8]",
+                                             "gallery_coefficients: [-3.04e4, 4.566e8, 0, 0, 1]")
+    assert "0, 0, 1]" in text
+    pump_file.write_text(text)
+    done = doe.cli("validate", doe.write_study(pump=str(pump_file)), rc=2)
+    assert "gallery_coefficients" in done.stderr
