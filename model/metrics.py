@@ -17,11 +17,11 @@ import pandas as pd
 
 __all__ = ["METRIC_NAMES", "FLAG_NAMES", "run_metrics", "nan_metrics", "OSCILLATION_THRESHOLD_PU"]
 
-METRIC_NAMES = (
+METRIC_NAMES = (   # in the order of runs.parquet's metric columns (the one list of them)
     "cracking_speed_rpm", "onset_speed_rpm", "regulated_pressure_pa", "max_gallery_pressure_pa",
     "min_gallery_pressure_pa", "min_eccentricity_pu", "max_valve_opening_pu", "ripple_pa", "oscillating",
-    "overshoot_pa", "cycle_energy_j", "fixed_pump_energy_j", "energy_saved_j", "solver_steps", "solver_nfev",
-    "wall_time_s", "rmse_pa", "max_error_pa", "max_window_bernoulli_ratio", "open_from_start",
+    "overshoot_pa", "cycle_energy_j", "fixed_pump_energy_j", "energy_saved_j", "rmse_pa", "max_error_pa",
+    "solver_steps", "solver_nfev", "wall_time_s", "max_window_bernoulli_ratio", "open_from_start",
     "regulating_from_start",
 )
 # flags: None where a run has no value (failed), never False

@@ -41,6 +41,8 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from model.metrics import FLAG_NAMES, METRIC_NAMES
+
 __all__ = ["PathError", "LockError", "OtherStudyError", "CorruptFileError", "read_table", "StudyLayout", "results_root", "study_layout", "atomic_write",
            "write_timeseries", "write_timeseries_checked", "encode_timeseries", "write_timeseries_bytes", "series_facts", "check_series", "verify", "Verified", "discard_run", "write_record", "read_record", "trusted_records", "runs_table",
            "write_table", "write_manifest", "read_manifest", "clean_temporaries", "archive_runs", "restore_runs",
@@ -53,14 +55,8 @@ _TMP_MARK = ".tmp-"
 
 # per-run metrics (docs/model.md, "Outputs and metrics"), in table order; int and bool columns get nullable dtypes so that a
 # failed run's missing value stays missing (never 0 or False)
-METRIC_COLUMNS = (
-    "cracking_speed_rpm", "onset_speed_rpm", "regulated_pressure_pa", "max_gallery_pressure_pa",
-    "min_gallery_pressure_pa", "min_eccentricity_pu", "max_valve_opening_pu", "ripple_pa", "oscillating",
-    "overshoot_pa", "cycle_energy_j", "fixed_pump_energy_j", "energy_saved_j", "rmse_pa", "max_error_pa",
-    "solver_steps", "solver_nfev", "wall_time_s", "max_window_bernoulli_ratio", "open_from_start",
-    "regulating_from_start",
-)
-_BOOL_METRICS = ("oscillating", "open_from_start", "regulating_from_start")
+METRIC_COLUMNS = METRIC_NAMES
+_BOOL_METRICS = FLAG_NAMES
 _INT_METRICS = ("solver_steps", "solver_nfev")
 
 
