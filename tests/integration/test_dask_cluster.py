@@ -282,6 +282,7 @@ def test_a_worker_of_another_model_version_is_refused(doe, tmp_path):
     (("--backend", "dask", "--scheduler", "127.0.0.1:8786"), "allowed: a scheduler address"),
     (("--out", "s3://bucket/prefix"), "allowed: --backend dask, or a folder path"),
     (("--backend", "dask", "--out", "file://host/x"), "allowed: file:///absolute/path"),
+    (("--backend", "dask", "--out", "s3:///prefix"), "names no bucket; allowed: s3://bucket/prefix"),
 ])
 def test_bad_cluster_options_exit_2(doe, args, message, monkeypatch):
     monkeypatch.chdir(doe.tmp_path)
