@@ -265,7 +265,7 @@ class Valve(_Checked):
         super().__post_init__()
         if self.flow_law not in FLOW_LAWS:
             raise ParameterError("valve.flow_law", f"got {self.flow_law!r}; allowed: {', '.join(FLOW_LAWS)}"
-                                 + _did_you_mean(str(self.flow_law), FLOW_LAWS))
+                                 + did_you_mean(str(self.flow_law), FLOW_LAWS))
 
     _section = "valve"
 
@@ -285,7 +285,7 @@ class Orifice(_Checked):
         super().__post_init__()
         if self.cd_model not in CD_MODELS:
             raise ParameterError("orifice.cd_model", f"got {self.cd_model!r}; allowed: {', '.join(CD_MODELS)}"
-                                 + _did_you_mean(str(self.cd_model), CD_MODELS))
+                                 + did_you_mean(str(self.cd_model), CD_MODELS))
 
     @property
     def area(self) -> float:
@@ -359,8 +359,10 @@ _TOP_LEVEL = ("name", "description", *SECTIONS)
 _OPTIONAL_SECTIONS = ("per_unit",)
 
 
-def _did_you_mean(word: str, options) -> str:
-    close = difflib.get_close_matches(word, list(options), n=1, cutoff=0.6)
+def did_you_mean(word: Any, options) -> str:
+    """`` (did you mean 'x'?)`` for the closest of ``options`` to ``word``, or ``""`` (every error
+    message of the project that lists allowed values uses this one helper)."""
+    close = difflib.get_close_matches(str(word), [str(o) for o in options], n=1, cutoff=0.6)
     return f" (did you mean {close[0]!r}?)" if close else ""
 
 
@@ -385,7 +387,7 @@ def _pump_from_dict(data: Mapping[str, Any]) -> Pump:
             # (``--set pump=/etc/shadow``) must not have its first line printed
             shown = str(key) if re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]{0,39}", str(key)) else "<a key that is not a name>"
             raise ParameterError(shown, "unknown section; allowed: " + ", ".join(_TOP_LEVEL)
-                                 + (_did_you_mean(str(key), _TOP_LEVEL) if shown == str(key) else "")
+                                 + (did_you_mean(str(key), _TOP_LEVEL) if shown == str(key) else "")
                                  + "; is this a pump file?")
     built = {}
     for name, cls in SECTIONS.items():
@@ -400,7 +402,7 @@ def _pump_from_dict(data: Mapping[str, Any]) -> Pump:
         for key in section:
             if key not in allowed:
                 raise ParameterError(f"{name}.{key}", "unknown key; allowed: " + ", ".join(allowed)
-                                     + _did_you_mean(str(key), allowed))
+                                     + did_you_mean(str(key), allowed))
         for f in dataclasses.fields(cls):
             required = f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
             if required and f.name not in section:
@@ -549,10 +551,10 @@ def _split_key(pump: Pump, key: str) -> tuple[str, str]:
     parts = key.split(".")
     if len(parts) != 2 or parts[0] not in SECTIONS:
         raise ParameterError(key, "unknown parameter key; allowed: <section>.<key> with section one of "
-                             + ", ".join(SECTIONS) + _did_you_mean(key, numeric_keys(pump)))
+                             + ", ".join(SECTIONS) + did_you_mean(key, numeric_keys(pump)))
     section, name = parts
     if name not in _section_fields(SECTIONS[section]):
-        raise ParameterError(key, "unknown parameter key" + _did_you_mean(key, numeric_keys(pump)))
+        raise ParameterError(key, "unknown parameter key" + did_you_mean(key, numeric_keys(pump)))
     return section, name
 
 

@@ -13,6 +13,8 @@ from typing import Any, Callable, Mapping
 
 import numpy as np
 
+from .params import did_you_mean
+
 __all__ = ["SpeedProfile", "SteadySpeeds", "ProfileError", "ramp", "steps", "table", "steady",
            "load_table", "PROFILES", "profile_from_dict"]
 
@@ -170,15 +172,11 @@ PROFILES: dict[str, tuple[Callable[..., Any], tuple[str, ...], tuple[str, ...]]]
 
 def profile_from_dict(d: Mapping[str, Any], base_dir: Path | None = None):
     """Build a profile from ``{kind: ramp|steps|table|steady, ...}``; relative paths from base_dir."""
-    import difflib
-
     if not isinstance(d, Mapping) or "kind" not in d:
         raise ProfileError(f"profile: need a mapping with 'kind' (one of {', '.join(PROFILES)})")
     kind = d["kind"]
     if kind not in PROFILES:
-        close = difflib.get_close_matches(str(kind), PROFILES, n=1)
-        hint = f" (did you mean {close[0]!r}?)" if close else ""
-        raise ProfileError(f"profile.kind: got {kind!r}; allowed: {', '.join(PROFILES)}{hint}")
+        raise ProfileError(f"profile.kind: got {kind!r}; allowed: {', '.join(PROFILES)}{did_you_mean(kind, PROFILES)}")
     builder, required, optional = PROFILES[kind]
     for key in d:
         if key != "kind" and key not in required + optional:

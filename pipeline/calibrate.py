@@ -59,13 +59,13 @@ import numpy as np
 import pandas as pd
 import yaml
 
-from model.params import ParameterError, Pump, get_value, load_pump, numeric_keys, pump_from_dict, to_dict, \
+from model.params import ParameterError, Pump, did_you_mean, get_value, load_pump, numeric_keys, pump_from_dict, to_dict, \
     with_overrides
 from model.profiles import ProfileError, SteadySpeeds, profile_from_dict
 from model.system import OUTPUT_UNITS
 
 from . import store
-from .study import (MEASURED_COLUMNS, SAFE_NAME, ScalarChecks, Study, StudyError, _did_you_mean, _is_number, _resolve,
+from .study import (MEASURED_COLUMNS, SAFE_NAME, ScalarChecks, Study, StudyError, _is_number, _resolve,
                     read_study_yaml)
 
 __all__ = ["CalibrationError", "Calibration", "Parameter", "Target", "FitResult", "load_calibration",
@@ -226,7 +226,7 @@ class _Loader(ScalarChecks):
         for key in self.data:
             if key not in CALIBRATION_KEYS:
                 raise self.error(str(key), "unknown calibration key; allowed: " + ", ".join(CALIBRATION_KEYS)
-                                 + _did_you_mean(key, CALIBRATION_KEYS))
+                                 + did_you_mean(key, CALIBRATION_KEYS))
         for key in _REQUIRED:
             if key not in self.data:
                 raise self.error(key, "missing (required keys: " + ", ".join(_REQUIRED) + ")")
@@ -272,7 +272,7 @@ class _Loader(ScalarChecks):
             for key in spec:
                 if key not in ("profile", "output_rate_hz"):
                     raise self.error(f"{where}.{key}", "unknown key; allowed: profile, output_rate_hz"
-                                     + _did_you_mean(key, ("profile", "output_rate_hz")))
+                                     + did_you_mean(key, ("profile", "output_rate_hz")))
             if "profile" not in spec:
                 raise self.error(f"{where}.profile", "missing; e.g. {kind: ramp, start_rpm: 0, end_rpm: 3000, "
                                                      "duration_s: 50}")
@@ -300,14 +300,14 @@ class _Loader(ScalarChecks):
             where = f"parameters.{key}"
             if key not in allowed:
                 raise self.error(where, "unknown parameter key; allowed: a numeric pump parameter such as "
-                                        "spool.spring_rate" + _did_you_mean(key, allowed))
+                                        "spool.spring_rate" + did_you_mean(key, allowed))
             if not isinstance(spec, dict):
                 raise self.error(where, f"got {spec!r}; allowed: a mapping with bounds: [lo, hi], "
                                         "optional scale: linear|log and start: value")
             for k in spec:
                 if k not in PARAMETER_KEYS:
                     raise self.error(f"{where}.{k}", "unknown key; allowed: " + ", ".join(PARAMETER_KEYS)
-                                     + _did_you_mean(k, PARAMETER_KEYS))
+                                     + did_you_mean(k, PARAMETER_KEYS))
             bounds = spec.get("bounds")
             if (not isinstance(bounds, list) or len(bounds) != 2 or not all(_is_number(b) for b in bounds)
                     or not bounds[0] < bounds[1]):
@@ -315,7 +315,7 @@ class _Loader(ScalarChecks):
             scale = spec.get("scale", "linear")
             if scale not in SCALES:
                 raise self.error(f"{where}.scale", f"got {scale!r}; allowed: {', '.join(SCALES)}"
-                                 + _did_you_mean(scale, SCALES))
+                                 + did_you_mean(scale, SCALES))
             if scale == "log" and bounds[0] <= 0:
                 raise self.error(f"{where}.bounds", f"got {bounds!r}; allowed for scale log: 0 < lo < hi")
             start = spec.get("start")
@@ -349,7 +349,7 @@ class _Loader(ScalarChecks):
                     allowed = [o.name for o in targets if o.kind != "measured" and o.ratio_to is None and o is not t]
                     raise self.error(f"targets[{i}].ratio_to", f"got {t.ratio_to!r}; allowed: the name of another "
                                      "metric or series target without ratio_to (" + ", ".join(allowed) + ")"
-                                     + _did_you_mean(t.ratio_to, allowed))
+                                     + did_you_mean(t.ratio_to, allowed))
         return targets
 
     def _target(self, i: int, spec: Any, pump: Pump, scenarios: Mapping[str, Any], before: list[Target]) -> Target:
@@ -360,11 +360,11 @@ class _Loader(ScalarChecks):
         for k in spec:
             if k not in TARGET_KEYS:
                 raise self.error(f"{where}.{k}", "unknown key; allowed: " + ", ".join(TARGET_KEYS)
-                                 + _did_you_mean(k, TARGET_KEYS))
+                                 + did_you_mean(k, TARGET_KEYS))
         scenario = spec.get("scenario")
         if scenario not in scenarios:
             raise self.error(f"{where}.scenario", f"got {scenario!r}; allowed: one of the scenarios ("
-                             + ", ".join(scenarios) + ")" + _did_you_mean(scenario, scenarios))
+                             + ", ".join(scenarios) + ")" + did_you_mean(scenario, scenarios))
         steady = isinstance(scenarios[scenario]["profile"], SteadySpeeds)
         kinds = [k for k in ("metric", "series", "measured") if k in spec]
         if len(kinds) != 1:
@@ -394,7 +394,7 @@ class _Loader(ScalarChecks):
             quantity = spec["metric"]
             if quantity not in TARGET_METRICS:
                 raise self.error(f"{where}.metric", f"got {quantity!r}; allowed: " + ", ".join(TARGET_METRICS)
-                                 + _did_you_mean(quantity, TARGET_METRICS))
+                                 + did_you_mean(quantity, TARGET_METRICS))
             for k in ("at_rpm", "at_s"):
                 if k in spec:
                     raise self.error(f"{where}.{k}", "only for series targets (a metric is one number per run)")
@@ -402,7 +402,7 @@ class _Loader(ScalarChecks):
             quantity = spec["series"]
             if quantity not in TARGET_SERIES:
                 raise self.error(f"{where}.series", f"got {quantity!r}; allowed: " + ", ".join(TARGET_SERIES)
-                                 + _did_you_mean(quantity, TARGET_SERIES))
+                                 + did_you_mean(quantity, TARGET_SERIES))
             if steady:
                 at_rpm = spec.get("at_rpm")
                 speeds = scenarios[scenario]["profile"].speeds_rpm
@@ -429,7 +429,7 @@ class _Loader(ScalarChecks):
                 raise self.error(f"{where}.value", f"got {value!r}; allowed: a finite number (in unit)")
         if unit not in units:
             raise self.error(f"{where}.unit", f"got {unit!r}; allowed for {quantity if ratio_to is None else 'a ratio'}: "
-                                              + ", ".join(units) + _did_you_mean(unit, units))
+                                              + ", ".join(units) + did_you_mean(unit, units))
         factor = units[unit](pump) if callable(units[unit]) else units[unit]
         norm = spec.get("norm")
         if norm is None:
@@ -460,7 +460,7 @@ class _Loader(ScalarChecks):
         for key, spec in raw.items():
             if key not in allowed:
                 raise self.error(f"{where}.{key}", "unknown parameter key; allowed: a numeric pump parameter"
-                                 + _did_you_mean(key, allowed))
+                                 + did_you_mean(key, allowed))
             if isinstance(spec, dict) and list(spec) == ["scale"] and _is_number(spec["scale"]) and spec["scale"] > 0:
                 if get_value(pump, key) is None:
                     raise self.error(f"{where}.{key}.scale", f"the base value of {key} is null; give a value instead")
@@ -505,7 +505,7 @@ class _Loader(ScalarChecks):
         for key in raw:
             if key not in FIT_KEYS:
                 raise self.error(f"fit.{key}", "unknown key; allowed: " + ", ".join(FIT_KEYS)
-                                 + _did_you_mean(key, FIT_KEYS))
+                                 + did_you_mean(key, FIT_KEYS))
         for key, (kind, default) in FIT_KEYS.items():
             value = raw.get(key, default)
             if kind is int and (isinstance(value, bool) or not isinstance(value, int) or value < (0 if key == "starts"
@@ -531,7 +531,7 @@ class _Loader(ScalarChecks):
         for key, v in value.items():
             if key not in allowed:
                 raise self.error(f"solver_options.{key}", "unknown option; allowed: " + ", ".join(allowed)
-                                 + _did_you_mean(key, allowed))
+                                 + did_you_mean(key, allowed))
             if key != "method" and not _is_number(v):
                 raise self.error(f"solver_options.{key}", f"got {v!r}; allowed: a finite number")
         return dict(value)

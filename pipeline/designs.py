@@ -9,7 +9,6 @@ hashes everything the result depends on, so a study can resume.
 """
 from __future__ import annotations
 
-import difflib
 import hashlib
 import itertools
 import json
@@ -21,7 +20,7 @@ from typing import Any, Callable, Mapping
 import numpy as np
 
 from model import MODEL_VERSION
-from model.params import ParameterError, Pump, to_dict, with_overrides
+from model.params import ParameterError, Pump, did_you_mean, to_dict, with_overrides
 
 __all__ = ["DesignError", "Factor", "Case", "RunCase", "Design", "DESIGNS", "check_design",
            "design_size", "expand", "resolve_cases", "run_id_for", "salib_problem"]
@@ -237,22 +236,17 @@ DESIGNS: dict[str, Design] = {
 }
 
 
-def _did_you_mean(word: str, options) -> str:
-    close = difflib.get_close_matches(str(word), list(options), n=1, cutoff=0.6)
-    return f" (did you mean {close[0]!r}?)" if close else ""
-
-
 def check_design(name: str, raw_options: Mapping[str, Any], factors: list[Factor]) -> dict[str, Any]:
     """Validate a design against its factors; return its options with defaults filled in."""
     if name not in DESIGNS:
-        raise DesignError("design", f"got {name!r}; allowed: {', '.join(DESIGNS)}" + _did_you_mean(name, DESIGNS))
+        raise DesignError("design", f"got {name!r}; allowed: {', '.join(DESIGNS)}" + did_you_mean(name, DESIGNS))
     design = DESIGNS[name]
     options: dict[str, Any] = {}
     for key in raw_options:
         if key not in design.options:
             allowed = ", ".join(design.options) or "no options"
             raise DesignError(f"design.{key}", f"unknown option for {name!r}; allowed: {allowed}"
-                              + _did_you_mean(key, design.options))
+                              + did_you_mean(key, design.options))
     for key, (kind, default) in design.options.items():
         value = raw_options.get(key, default)
         if value is None:

@@ -17,7 +17,6 @@ Every problem raises one :class:`StudyError` naming the file, the key and what i
 """
 from __future__ import annotations
 
-import difflib
 import math
 import re
 from dataclasses import dataclass, field
@@ -27,7 +26,7 @@ from typing import Any, Mapping
 import pandas as pd
 import yaml
 
-from model.params import ParameterError, Pump, get_value, load_pump, load_yaml, numeric_keys, to_dict, \
+from model.params import ParameterError, Pump, did_you_mean, get_value, load_pump, load_yaml, numeric_keys, to_dict, \
     with_overrides
 from model.profiles import ProfileError, profile_from_dict
 
@@ -179,11 +178,6 @@ def _resolve(source: Path, relative: str | Path) -> Path:
     return (path if path.is_absolute() else source.parent / path).resolve()
 
 
-def _did_you_mean(word: str, options) -> str:
-    close = difflib.get_close_matches(str(word), list(options), n=1, cutoff=0.6)
-    return f" (did you mean {close[0]!r}?)" if close else ""
-
-
 def _is_number(value: Any) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
 
@@ -247,7 +241,7 @@ class ScalarChecks:
         known = _known_solvers()
         if not isinstance(value, str) or (known and value not in known):
             allowed = ", ".join(known) if known else "a solver name such as 'reference'"
-            raise self.error("solver", f"got {value!r}; allowed: {allowed}" + _did_you_mean(value, known or ()))
+            raise self.error("solver", f"got {value!r}; allowed: {allowed}" + did_you_mean(value, known or ()))
         return value
 
 
@@ -265,7 +259,7 @@ class _Loader(ScalarChecks):
         for key in self.data:
             if key not in STUDY_KEYS:
                 raise self.error(str(key), "unknown study key; allowed: " + ", ".join(STUDY_KEYS)
-                                 + _did_you_mean(key, STUDY_KEYS))
+                                 + did_you_mean(key, STUDY_KEYS))
         for key in _REQUIRED:
             if key not in self.data:
                 raise self.error(key, "missing (required keys: " + ", ".join(_REQUIRED) + ")")
@@ -327,7 +321,7 @@ class _Loader(ScalarChecks):
         for key in scenario:
             if key not in SCENARIO_KEYS:
                 raise self.error(f"scenario.{key}", "unknown key; allowed: " + ", ".join(SCENARIO_KEYS)
-                                 + _did_you_mean(key, SCENARIO_KEYS))
+                                 + did_you_mean(key, SCENARIO_KEYS))
         if "profile" not in scenario:
             raise self.error("scenario.profile", "missing; e.g. {kind: ramp, start_rpm: 0, end_rpm: 3000, duration_s: 50}")
         try:
@@ -367,7 +361,7 @@ class _Loader(ScalarChecks):
         where = f"factors.{key}"
         if key not in allowed:
             raise self.error(where, "unknown parameter key; allowed: a numeric pump parameter such as "
-                                    "spool.spring_rate" + _did_you_mean(key, allowed))
+                                    "spool.spring_rate" + did_you_mean(key, allowed))
         if not isinstance(spec, dict) or len([k for k in spec if k in FACTOR_KINDS]) != 1 or len(spec) != 1:
             raise self.error(where, f"got {spec!r}; allowed: exactly one of scale: [multipliers], "
                                     "values: [numbers], range: [lo, hi], scale_range: [lo, hi] (multipliers)")
@@ -424,7 +418,7 @@ class _Loader(ScalarChecks):
             for key in row if isinstance(row, dict) else ():
                 if key != "label" and key not in allowed:
                     raise self.error(f"design.cases[{i}].{key}", "unknown parameter key; allowed: a numeric "
-                                     "pump parameter or 'label'" + _did_you_mean(key, allowed))
+                                     "pump parameter or 'label'" + did_you_mean(key, allowed))
         return options
 
     def _csv_cases(self, path: Path, allowed: list[str]) -> list[dict[str, Any]]:
@@ -446,7 +440,7 @@ class _Loader(ScalarChecks):
         for j, key in enumerate(header):
             if key != "label" and key not in allowed:
                 raise self.error("design.path", f"{path} line {header_line}, column {j + 1}: {key!r} is not a "
-                                 "numeric pump parameter or 'label'" + _did_you_mean(key, allowed))
+                                 "numeric pump parameter or 'label'" + did_you_mean(key, allowed))
         if len(set(header)) != len(header):
             raise self.error("design.path", f"{path} line {header_line}: a column name repeats; allowed: each once")
         cases = []
@@ -514,12 +508,12 @@ class _Loader(ScalarChecks):
         for key, v in value.items():
             if key not in allowed:
                 raise self.error(f"solver_options.{key}", "unknown option; allowed: " + ", ".join(allowed)
-                                 + " (the per-run wall-time limit is timeout_s)" + _did_you_mean(key, allowed))
+                                 + " (the per-run wall-time limit is timeout_s)" + did_you_mean(key, allowed))
             if key == "method":
                 methods = SOLVER_METHODS if solver == "reference" else ("Radau",)   # fast: always Radau IIA(5)
                 if v not in methods:
                     raise self.error("solver_options.method", f"got {v!r}; allowed for solver {solver}: "
-                                     + ", ".join(methods) + _did_you_mean(str(v), methods))
+                                     + ", ".join(methods) + did_you_mean(str(v), methods))
                 continue
             lo, integer, what = _SOLVER_OPTION_RANGES.get(key, (None, False, "a finite number"))
             ok = _is_number(v) and (not integer or isinstance(v, int)) and (lo is None or v >= lo) \

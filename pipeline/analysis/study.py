@@ -23,6 +23,8 @@ from typing import Any, Callable
 import numpy as np
 import pandas as pd
 
+from model.params import did_you_mean
+
 from .. import store
 from . import estimators as est
 
@@ -272,12 +274,8 @@ def _select_metrics(inputs: _Inputs, opts: AnalysisOptions, folder: Path) -> lis
     if opts.metrics:
         unknown = [m for m in opts.metrics if m not in available]
         if unknown:
-            from difflib import get_close_matches
-
-            close = get_close_matches(unknown[0], available, n=1)
-            hint = f" (did you mean {close[0]!r}?)" if close else ""
             raise AnalysisError(f"--metric {unknown[0]!r}: not a metric of {folder}; allowed: "
-                                + ", ".join(available) + hint)
+                                + ", ".join(available) + did_you_mean(unknown[0], available))
         return list(dict.fromkeys(opts.metrics))
     # by default, leave out metrics that no run defines (rmse_pa without a measured trace, ...)
     return [m for m in available if np.isfinite(_outputs(inputs, m)).any()]
