@@ -15,13 +15,13 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .params import Pump
+from .params import MAX_COEFFICIENTS, Pump
 
 __all__ = ["Constants", "constants", "FLOW_LAW_CODES", "displacement", "split", "control_flow",
            "operating_point", "static_forces", "rhs"]
 
 FLOW_LAW_CODES = {"poiseuille": 0.0, "orifice": 1.0, "combined": 2.0}
-MAX_POLY = 4  # polynomial coefficients c0..c3 carried by the kernels
+MAX_POLY = MAX_COEFFICIENTS  # c0..c3 carried; the pump's checks refuse longer polynomials
 
 
 class Constants(NamedTuple):
@@ -68,8 +68,6 @@ def constants(pump: Pump, table_points: int) -> Constants:
     """Flatten a pump into kernel constants (SI)."""
     g = list(pump.circuit.gallery_coefficients) + [0.0] * MAX_POLY
     o = list(pump.circuit.ofca_coefficients) + [0.0] * MAX_POLY
-    if len(pump.circuit.gallery_coefficients) > MAX_POLY or len(pump.circuit.ofca_coefficients) > MAX_POLY:
-        raise ValueError(f"kernels carry polynomials up to degree {MAX_POLY - 1}")
     return Constants(
         e_max=pump.geometry.max_eccentricity, speed_ratio=pump.geometry.speed_ratio,
         de_table=pump.geometry.max_eccentricity / (table_points - 1),
