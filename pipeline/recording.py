@@ -35,7 +35,6 @@ import shlex
 import shutil
 import subprocess
 import sys
-import uuid
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -474,30 +473,31 @@ def _write_atomically(
 ) -> T:
     """Open a stream on a temporary file next to ``path``, ``log`` into it, then move it in place.
 
-    The streams are always disconnected (which writes the footer) and orphaned SDK recordings are
-    cleaned up, so a long-lived worker process does not keep every stream it ever opened.
-    On error the temporary file is removed and ``path`` is left untouched.
+    The project's one atomic writer (:func:`pipeline.store.atomic_write`) names and removes the
+    temporary, so a killed writer's leftover is one that ``clean_temporaries`` deletes.  The streams
+    are always disconnected (which writes the footer) before the move, and orphaned SDK recordings
+    are cleaned up, so a long-lived worker process does not keep every stream it ever opened.  On
+    error ``path`` is left untouched.
     """
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.tmp")
-    stream = rr.RecordingStream(application_id, recording_id=recording_id)
-    blueprint_stream = None
-    done = False
-    try:
-        blueprint_stream = _save_with_blueprint(stream, tmp, blueprint, application_id)
-        result = log(stream)
-        done = True
-    finally:
-        stream.disconnect()
-        if blueprint_stream is not None:
-            blueprint_stream.disconnect()
-        del stream, blueprint_stream
-        _cleanup_orphaned_recordings()
-        if done:
-            os.replace(tmp, path)
-        else:
-            tmp.unlink(missing_ok=True)
-    return result
+    from .store import atomic_write
+
+    result: list[T] = []
+
+    def write(tmp: Path) -> None:
+        stream = rr.RecordingStream(application_id, recording_id=recording_id)
+        blueprint_stream = None
+        try:
+            blueprint_stream = _save_with_blueprint(stream, tmp, blueprint, application_id)
+            result.append(log(stream))
+        finally:
+            stream.disconnect()
+            if blueprint_stream is not None:
+                blueprint_stream.disconnect()
+            del stream, blueprint_stream
+            _cleanup_orphaned_recordings()
+
+    atomic_write(Path(path), write)
+    return result[0]
 
 
 # rerun-sdk 0.41 `RecordingStream.save(path, default_blueprint=...)` builds the blueprint in a

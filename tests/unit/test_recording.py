@@ -438,3 +438,27 @@ def test_many_run_recordings_do_not_leak(tmp_path):
     growth_mb = (process.memory_info().rss - rss_before) / 2**20
     assert growth_mb < 100, f"RSS grew {growth_mb:.0f} MB over 300 run recordings"
     assert sorted(p.name for p in tmp_path.iterdir()) == [f"r{i}.rrd" for i in range(5)]
+
+
+def test_recordings_are_written_by_the_one_atomic_writer(tmp_path):
+    """The .rrd temporary is named as every other temporary of the store, so clean_temporaries
+    removes the leftover of a killed writer; a failing writer leaves neither file nor temporary."""
+    import rerun.blueprint as rrb
+
+    from pipeline import recording, store
+
+    layout = store.study_layout(tmp_path, "s")
+    layout.make_dirs()
+    target = layout.recordings_dir / "run.rrd"
+    seen = []
+
+    def log(stream):
+        seen.extend(p.name for p in layout.recordings_dir.iterdir())
+        raise RuntimeError("killed")
+
+    with pytest.raises(RuntimeError):
+        recording._write_atomically(target, application_id="t", recording_id="r", blueprint=rrb.Blueprint(), log=log)
+    assert len(seen) == 1 and store._TMP_MARK in seen[0] and seen[0].startswith(".run.rrd")
+    assert not list(layout.recordings_dir.iterdir())
+    (layout.recordings_dir / seen[0]).write_bytes(b"left by a killed process")
+    assert store.clean_temporaries(layout) == 1 and not list(layout.recordings_dir.iterdir())
