@@ -14,7 +14,6 @@ its status, message and NaN metrics.  Nothing else is caught.
 """
 from __future__ import annotations
 
-import logging
 import os
 import platform
 import subprocess

@@ -20,7 +20,6 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from .. import store
-from . import estimators as est
 
 __all__ = ["analyze", "load_signals", "write_recording", "simulate_base"]
 
