@@ -216,6 +216,7 @@ def load_calibration(path: str | Path) -> Calibration:
 
 class _Loader(ScalarChecks):
     default_solver = DEFAULT_SOLVER     # calibration runs many points: the fast solver
+    file_kind = "calibration"
     def __init__(self, source: Path, data: dict[str, Any]):
         self.source, self.data = source, data
 
@@ -223,17 +224,8 @@ class _Loader(ScalarChecks):
         return CalibrationError(self.source, key, message)
 
     def calibration(self) -> Calibration:
-        for key in self.data:
-            if key not in CALIBRATION_KEYS:
-                raise self.error(str(key), "unknown calibration key; allowed: " + ", ".join(CALIBRATION_KEYS)
-                                 + did_you_mean(key, CALIBRATION_KEYS))
-        for key in _REQUIRED:
-            if key not in self.data:
-                raise self.error(key, "missing (required keys: " + ", ".join(_REQUIRED) + ")")
-        name = self.data["name"]
-        if not isinstance(name, str) or not SAFE_NAME.match(name):
-            raise self.error("name", f"got {name!r}; allowed: one folder name of letters, digits, '_', '-', '.' "
-                                     "(starting with a letter or digit), used as results/<name>")
+        self._check_keys(CALIBRATION_KEYS, _REQUIRED)
+        name = self._name()
         pump_path, pump = self._pump()
         scenarios = self._scenarios()
         parameters = self._parameters(pump)
@@ -243,19 +235,6 @@ class _Loader(ScalarChecks):
             parameters=parameters, targets=targets, fit=self._fit(), seed=self._int("seed", 0, 0),
             jobs=self._jobs(), solver=self._solver(), solver_options=self._solver_options(),
             timeout_s=self._timeout(), description=str(self.data.get("description", "")))
-
-    def _pump(self) -> tuple[Path, Pump]:
-        value = self.data["pump"]
-        if not isinstance(value, str) or not value:
-            raise self.error("pump", f"got {value!r}; allowed: a pump file path relative to {self.source.parent}")
-        path = _resolve(self.source, value)
-        if not path.is_file():
-            raise self.error("pump", f"{value!r} -> {path} does not exist (paths are relative to the "
-                                     "calibration file's folder)")
-        try:
-            return path, load_pump(path)
-        except ParameterError as err:
-            raise self.error("pump", str(err)) from None
 
     def _scenarios(self) -> dict[str, dict[str, Any]]:
         raw = self.data["scenarios"]

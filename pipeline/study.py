@@ -219,10 +219,42 @@ def check_runs(study: Study) -> None:
 
 
 class ScalarChecks:
-    """The scalar keys every file kind shares (jobs, solver, integers), for a loader with ``data``
-    and ``error(key, message)`` (the study loader here, the calibration loader)."""
+    """The checks every file kind shares (top-level keys, name, pump file, jobs, solver, integers),
+    for a loader with ``source``, ``data`` and ``error(key, message)`` (the study loader here, the
+    calibration loader)."""
 
     default_solver = DEFAULT_SOLVER
+    file_kind = "study"
+
+    def _check_keys(self, allowed, required) -> None:
+        for key in self.data:
+            if key not in allowed:
+                raise self.error(str(key), f"unknown {self.file_kind} key; allowed: " + ", ".join(allowed)
+                                 + did_you_mean(key, allowed))
+        for key in required:
+            if key not in self.data:
+                raise self.error(key, "missing (required keys: " + ", ".join(required) + ")")
+
+    def _name(self) -> str:
+        name = self.data["name"]
+        if not isinstance(name, str) or not SAFE_NAME.match(name):
+            raise self.error("name", f"got {name!r}; allowed: one folder name of letters, digits, '_', '-', '.' "
+                                     "(starting with a letter or digit, no '/'), used as results/<name>")
+        return name
+
+    def _pump(self) -> tuple[Path, Pump]:
+        value = self.data["pump"]
+        if not isinstance(value, str) or not value:
+            raise self.error("pump", f"got {value!r}; allowed: a pump file path relative to "
+                                     f"{self.source.parent} (e.g. pumps/reference.yaml)")
+        path = _resolve(self.source, value)
+        if not path.is_file():
+            raise self.error("pump", f"{value!r} -> {path} does not exist (paths are relative to the "
+                                     f"{self.file_kind} file's folder)")
+        try:
+            return path, load_pump(path)
+        except ParameterError as err:
+            raise self.error("pump", str(err)) from None
 
     def _int(self, key: str, default: int, lo: int) -> int:
         value = self.data.get(key, default)
@@ -256,13 +288,7 @@ class _Loader(ScalarChecks):
         return StudyError(self.source, key, message)
 
     def study(self, expand: bool = True) -> Study:
-        for key in self.data:
-            if key not in STUDY_KEYS:
-                raise self.error(str(key), "unknown study key; allowed: " + ", ".join(STUDY_KEYS)
-                                 + did_you_mean(key, STUDY_KEYS))
-        for key in _REQUIRED:
-            if key not in self.data:
-                raise self.error(key, "missing (required keys: " + ", ".join(_REQUIRED) + ")")
+        self._check_keys(STUDY_KEYS, _REQUIRED)
         name = self._name()
         pump_path, pump = self._pump()
         profile, output_rate_hz, scenario = self._scenario()
@@ -293,26 +319,6 @@ class _Loader(ScalarChecks):
         return study
 
     # -- sections ---------------------------------------------------------------------------
-
-    def _name(self) -> str:
-        name = self.data["name"]
-        if not isinstance(name, str) or not SAFE_NAME.match(name):
-            raise self.error("name", f"got {name!r}; allowed: one folder name of letters, digits, '_', '-', '.' "
-                                     "(starting with a letter or digit, no '/'), used as results/<name>")
-        return name
-
-    def _pump(self) -> tuple[Path, Pump]:
-        value = self.data["pump"]
-        if not isinstance(value, str) or not value:
-            raise self.error("pump", f"got {value!r}; allowed: a pump file path relative to "
-                                     f"{self.source.parent} (e.g. pumps/reference.yaml)")
-        path = _resolve(self.source, value)
-        if not path.is_file():
-            raise self.error("pump", f"{value!r} -> {path} does not exist (paths are relative to the study file's folder)")
-        try:
-            return path, load_pump(path)
-        except ParameterError as err:
-            raise self.error("pump", str(err)) from None
 
     def _scenario(self):
         scenario = self.data["scenario"]
