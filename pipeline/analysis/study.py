@@ -443,13 +443,19 @@ def _convergence(inputs: _Inputs, method: Method, metrics: list[str], opts: Anal
     return frame, _verdict(inputs, method, frame, size, per, opts, result)
 
 
+def largest_per_metric(rows: pd.DataFrame) -> pd.Series:
+    """Per row, the largest |value| among the rows of its metric (NaN where that is 0): Morris'
+    mu* carries the metric's unit, so it is judged and drawn relative to this."""
+    scale = rows.groupby("metric")["value"].transform(lambda v: np.abs(v).max())
+    return scale.where(scale > 0)
+
+
 def _widths(method: Method, frame: pd.DataFrame) -> pd.DataFrame:
     """CI widths of the reported indices; Morris mu* relative to the metric's largest mu*."""
     rep = frame[frame["index"].isin(method.reported) & frame["factor_2"].isna()].copy()
     rep["width"] = rep["conf_high"] - rep["conf_low"]
     if method.name == "morris":
-        scale = rep.groupby("metric")["value"].transform(lambda v: np.abs(v).max())
-        rep["width"] = rep["width"] / scale.where(scale > 0)
+        rep["width"] = rep["width"] / largest_per_metric(rep)
     return rep[rep["width"].notna()]
 
 

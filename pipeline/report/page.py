@@ -204,10 +204,11 @@ def _sensitivity(study: rdata.StudyData, analyze: bool, notes: list[str]) -> lis
 def _normalised(indices: pd.DataFrame, method: str) -> pd.DataFrame:
     if method != "morris":
         return indices
+    from ..analysis.study import largest_per_metric
+
     out = indices.copy()
     rows = out["index"] == "mu_star"
-    scale = out[rows].groupby("metric")["value"].transform(lambda v: np.abs(v).max())
-    out.loc[rows, "value"] = out.loc[rows, "value"] / scale.where(scale > 0)
+    out.loc[rows, "value"] = out.loc[rows, "value"] / largest_per_metric(out[rows])
     return out
 
 
