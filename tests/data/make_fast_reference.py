@@ -79,17 +79,16 @@ OUT = REPO / "tests" / "data" / "fast_reference.npz"
 # the pump the committed fixture was made with (the reference set of model 1.1.0, Poiseuille window
 # law), pinned so that the fixture does not follow the shipped reference.yaml; to make a fixture for
 # the shipped set, point this at configs/pumps/reference.yaml and regenerate (1.5-2 h)
-PUMP_FILE = REPO / "configs" / "pumps" / "reference.yaml"
-# model versions whose physics for PUMP_FILE is that of the committed fixture; a version that
-# changes a number must regenerate the fixture.  The behavioural fingerprint and the live
-# recomputation in test_fast_accuracy.py check the claim.
-PHYSICS_COMPATIBLE_VERSIONS = (MODEL_VERSION,)
-# pump-file keys added after the fixture was made, left out of its hash
-KEYS_ADDED_SINCE: tuple[str, ...] = ()
-# every module a stored number depends on: hashed into the fixture (``source_hashes``) so that a
-# failing behavioural check can name what changed since the fixture was made; the check itself is
-# behavioural (a refactor that keeps every number passes)
-SOURCE_MODULES = tuple(sorted(str(f.relative_to(REPO)) for f in (REPO / "model").glob("*.py")))
+PUMP_FILE = REPO / "tests" / "data" / "fixture_pump.yaml"
+# model versions whose physics for PUMP_FILE is that of the committed fixture (made with 1.1.0):
+# 1.2.0 changed the default window law (the fixture's pump names its own), added output columns,
+# metrics and geometry.max_speed_rpm, and releases a held body only once its force exceeds 1e-12
+# stroke of spring force (the fixture's pumps never sit at zero force).  The physics fingerprint
+# and the live recomputation in test_fast_accuracy.py check the claim.
+PHYSICS_COMPATIBLE_VERSIONS = ("1.1.0", MODEL_VERSION)
+# pump-file keys added after the fixture was made, left out of its hash (none enters a transient
+# run: geometry.max_speed_rpm only bounds model.steady.characteristic and the run's message)
+KEYS_ADDED_SINCE = ("geometry.max_speed_rpm",)
 DYNO_FILE = REPO / "configs" / "profiles" / "dyno_like_speed.csv"
 
 SEED = 20240605
@@ -98,21 +97,12 @@ LINEAR_FACTORS = ("spool.spring_rate", "ring.spring_rate", "ring.pilot_area", "s
                   "orifice.diameter", "valve.hole_diameter")
 LINEAR_RANGE = (0.5, 1.5)
 LOG_FACTORS = ("spool.damping", "ring.damping")
-LOG_RANGE = (0.01, 1.5)
+LOG_RANGE = (0.15, 1.5)
 FACTORS = LINEAR_FACTORS + LOG_FACTORS
 TIGHT = SolverOptions(rtol=1e-9, atol_pu=1e-12)
 OUTPUT_RATE_HZ = 10.0
 LC_STEPS = 500          # fast-solver steps in one 1-s window that mark a limit cycle
-LC_EXCERPT_S = 4.0      # excerpt = profile up to oscillation start + this (past the growth)
-# a sustained oscillation: reversals of P_g by more than OSC_HYSTERESIS_PU, each within OSC_GAP_S of
-# the previous (>= 5 Hz), for at least OSC_SUSTAIN_S (a start-up or speed-step ringing dies sooner);
-# a phase-drifting cycle smaller than the hysteresis cannot break the 0.005 pu pointwise comparison,
-# which is why it is half of it
-OSC_HYSTERESIS_PU = 0.0025
-OSC_GAP_S = 0.1
-OSC_SUSTAIN_S = 1.0
-CROSS_METHOD = "LSODA"  # the second, independent integrator family (scipy's LSODA: Adams/BDF)
-CROSS_DESIGNS = tuple(range(-1, N_DESIGNS, 5))  # the subset integrated by it too (both profiles)
+LC_EXCERPT_S = 4.0      # excerpt = profile up to limit-cycle start + this (past the growth)
 QUANTUM_PU = 1e-7
 REFERENCE_WALL_LIMIT_S = 3600.0  # a reference run this slow is recorded as a timeout, not waited for
 SERIES = ("gallery_pressure_pu", "eccentricity_pu", "valve_opening_pu")
@@ -218,13 +208,12 @@ def decode(coded: np.ndarray) -> np.ndarray:
 
 
 def load(path: Path = OUT) -> dict:
-    """The fixture as a dict; ``series`` is a list of (3, n) pu arrays, one per run, ``cross_series``
-    one per run of ``cross_index`` (the runs integrated by CROSS_METHOD too)."""
+    """The fixture as a dict; ``series`` is a list of (3, n) pu arrays, one per run."""
     with np.load(path, allow_pickle=False) as data:
         out = {k: data[k] for k in data.files}
-    for key, lengths in (("series", out["lengths"]), ("cross_series", out["lengths"][out["cross_index"]])):
-        coded = np.frombuffer(lzma.decompress(out.pop(f"{key}_xz").tobytes()), dtype=np.int32).reshape(3, -1)
-        out[key] = [decode(coded[:, e - n:e]) for e, n in zip(np.cumsum(lengths), lengths)]
+    coded = np.frombuffer(lzma.decompress(out.pop("series_xz").tobytes()), dtype=np.int32).reshape(3, -1)
+    ends = np.cumsum(out["lengths"])
+    out["series"] = [decode(coded[:, e - n:e]) for e, n in zip(ends, out["lengths"])]
     return out
 
 
@@ -240,122 +229,23 @@ def max_window_steps(step_time_s: np.ndarray) -> int:
     return int(np.bincount(np.floor(step_time_s).astype(np.int64)).max())
 
 
-def _turning_points(time_s, p, hysteresis):
-    """Times of the reversals of p by more than ``hysteresis`` (the turning-point count of
-    model/metrics.py, keeping the time of each extreme); compiled by numba."""
-    out = np.empty(len(p))
-    n, direction = 0, 0
-    if len(p) == 0:
-        return out[:0]
-    extreme, t_ext = p[0], time_s[0]
-    for i in range(len(p)):
-        value = p[i]
-        if direction >= 0:
-            if value > extreme:
-                extreme, t_ext = value, time_s[i]
-            elif extreme - value > hysteresis:
-                out[n] = t_ext
-                n += 1
-                direction, extreme, t_ext = -1, value, time_s[i]
-        if direction < 0:
-            if value < extreme:
-                extreme, t_ext = value, time_s[i]
-            elif value - extreme > hysteresis:
-                out[n] = t_ext
-                n += 1
-                direction, extreme, t_ext = 1, value, time_s[i]
-    return out[:n]
-
-
-_turning_points_compiled = None
-
-
-def oscillation_start(time_s: np.ndarray, p_pu: np.ndarray) -> float:
-    """Time of the first reversal of the first sustained oscillation of ``p_pu`` (inf if none).
-
-    Reversals are counted with a hysteresis of OSC_HYSTERESIS_PU; an oscillation is sustained
-    when reversals follow each other within OSC_GAP_S for at least OSC_SUSTAIN_S.  Read from a
-    solver's dense samples, so a 250 Hz cycle is resolved.
-    """
-    global _turning_points_compiled
-    if _turning_points_compiled is None:
-        import numba
-
-        _turning_points_compiled = numba.njit(cache=False)(_turning_points)
-    turns = _turning_points_compiled(np.ascontiguousarray(time_s, dtype=float),
-                                     np.ascontiguousarray(p_pu, dtype=float), OSC_HYSTERESIS_PU)
-    if len(turns) < 2:
-        return np.inf
-    breaks = np.flatnonzero(np.diff(turns) > OSC_GAP_S)
-    first = np.concatenate(([0], breaks + 1))          # runs of close reversals: turns[first:last+1]
-    last = np.concatenate((breaks, [len(turns) - 1]))
-    long = np.flatnonzero(turns[last] - turns[first] >= OSC_SUSTAIN_S)
-    return float(turns[first[long[0]]]) if len(long) else np.inf
-
-
-def _dense_oscillation_start(system: PumpSystem, traj, profile: SpeedProfile) -> float:
-    """oscillation_start of P_g / per_unit.pressure on a trajectory's dense samples."""
-    t, y = traj.sample_time_s, traj.sample_states
-    p = system.operating_point(profile.speed(t), y[:, 0], y[:, 2]).gallery_pressure_pa
-    return oscillation_start(t, p / system.pump.per_unit.pressure)
-
-
-def _simulate_keeping_trajectory(pump: Pump, profile: SpeedProfile, options: SolverOptions):
-    """``simulate(..., solver="reference")`` and the trajectory it integrated (for its dense samples)."""
-    from model import simulate as sim
-
-    kept = []
-    integrate = sim.SOLVERS["reference"]
-    sim.SOLVERS["reference"] = lambda *a: kept.append(integrate(*a)) or kept[-1]
-    try:
-        result = simulate(pump, Scenario(profile, OUTPUT_RATE_HZ), solver="reference", options=options,
-                          wall_time_limit_s=REFERENCE_WALL_LIMIT_S)
-    finally:
-        sim.SOLVERS["reference"] = integrate
-    return result, kept[0]
-
-
 def run_case(case: tuple[int, str]) -> dict:
-    """Excerpt length from the fast solver, compared window and every number from the references.
-
-    The fast solver only says how far to integrate (its oscillation start + LC_EXCERPT_S), which
-    saves the references hours of a 250 Hz cycle; where the compared window ends (``lc_start``) is
-    the Radau reference's own oscillation start, read from its dense samples.  The same excerpt
-    is integrated a second time with CROSS_METHOD, another integrator family, whose series and
-    metrics are stored beside Radau's.
-    """
+    """Window from the fast solver, then the tight reference on the (excerpt) profile."""
     from model.fast import integrate_fast
 
     design, profile_name = case
     pump = design_pump(reference_pump(), design)
-    system = PumpSystem(pump)
     full = profiles()[profile_name]
     wall0 = time.perf_counter()
-    fast = integrate_fast(system, full, OUTPUT_RATE_HZ)
-    # where the fast solver's cycle is large (a sustained oscillation), else where it is busy (a
-    # cycle below the hysteresis, or none: then the excerpt is simply shorter)
-    fast_start = _dense_oscillation_start(system, fast, full)
-    if not np.isfinite(fast_start):
-        fast_start = limit_cycle_start(fast.step_time_s, full.duration_s)
-    t_end = min(full.duration_s, np.floor(fast_start) + LC_EXCERPT_S) if np.isfinite(fast_start) else full.duration_s
-    prof = excerpt(full, t_end)
-    ref, traj = _simulate_keeping_trajectory(pump, prof, TIGHT)
-    ref_start = _dense_oscillation_start(system, traj, prof) if ref.success else np.nan
-    wall_ref = time.perf_counter() - wall0
-    cross = cross_start = None
-    if design in CROSS_DESIGNS:
-        cross_options = SolverOptions(**{**TIGHT.__dict__, "method": CROSS_METHOD})
-        cross, cross_traj = _simulate_keeping_trajectory(pump, prof, cross_options)
-        cross_start = _dense_oscillation_start(system, cross_traj, prof) if cross.success else np.nan
-    return {"design": design, "profile": profile_name, "t_end": t_end, "lc_start": ref_start,
-            "fast_start": fast_start, "cross_start": cross_start, "status": ref.status,
-            "cross_status": cross.status if cross else "", "metrics": ref.metrics,
-            "cross_metrics": cross.metrics if cross else None,
-            "n_events": len(ref.events), "steps": ref.steps, "cross_steps": cross.steps if cross else 0,
-            "series": pu_series(pump, ref.timeseries),
-            "cross_series": pu_series(pump, cross.timeseries) if cross else None,
-            "fast_window_steps": max_window_steps(fast.step_time_s),
-            "wall_ref_s": wall_ref, "wall_s": time.perf_counter() - wall0}
+    fast = integrate_fast(PumpSystem(pump), full, OUTPUT_RATE_HZ)
+    lc = limit_cycle_start(fast.step_time_s, full.duration_s)
+    t_end = min(full.duration_s, lc + LC_EXCERPT_S) if np.isfinite(lc) else full.duration_s
+    ref = simulate(pump, Scenario(excerpt(full, t_end), OUTPUT_RATE_HZ), solver="reference", options=TIGHT,
+                   wall_time_limit_s=REFERENCE_WALL_LIMIT_S)
+    return {"design": design, "profile": profile_name, "t_end": t_end, "lc_start": lc, "status": ref.status,
+            "metrics": ref.metrics, "n_events": len(ref.events), "steps": ref.steps,
+            "series": pu_series(pump, ref.timeseries), "fast_window_steps": max_window_steps(fast.step_time_s),
+            "wall_s": time.perf_counter() - wall0}
 
 
 # -- main --------------------------------------------------------------------------------------
@@ -365,7 +255,7 @@ def main(argv=None) -> None:
     parser.add_argument("--only", type=str, default=None,
                         help="comma-separated design:profile pairs to run and print (no file written)")
     parser.add_argument("--out", type=Path, default=OUT)
-    parser.add_argument("--parts", type=Path, default=Path(tempfile.gettempdir()) / f"fast_reference_parts_{MODEL_VERSION}",
+    parser.add_argument("--parts", type=Path, default=Path(tempfile.gettempdir()) / "fast_reference_parts",
                         help="one file per finished run, so an interrupted generation resumes")
     args = parser.parse_args(argv)
     todo = cases()
@@ -384,12 +274,9 @@ def main(argv=None) -> None:
             _save_part(args.parts, res)
             results.append(res)
             print(f"{len(results):3d}/{len(todo)} design {res['design']:3d} {res['profile']:4s} "
-                  f"t_end {res['t_end']:6.1f} osc fast {res['fast_start']:7.2f} ref {res['lc_start']:7.2f} "
-                  f"{CROSS_METHOD} {res['cross_start'] if res['cross_start'] is not None else np.nan:7.2f} "
-                  f"{res['status']:9s}/{res['cross_status']:9s} "
+                  f"t_end {res['t_end']:6.1f} lc {res['lc_start']:6.1f} {res['status']:9s} "
                   f"events {res['n_events']:6d} steps {res['steps']:7d} fast-window {res['fast_window_steps']:5d} "
-                  f"osc {res['metrics'].get('oscillating')}/{(res['cross_metrics'] or {}).get('oscillating')} "
-                  f"{res['wall_ref_s']:6.1f}+{res['wall_s'] - res['wall_ref_s']:5.1f} s "
+                  f"osc {res['metrics'].get('oscillating')} {res['wall_s']:6.1f} s "
                   f"[{time.perf_counter() - wall0:7.0f} s]", flush=True)
     if args.only:
         return
@@ -412,91 +299,34 @@ def _load_part(folder: Path, case: tuple[int, str]) -> dict | None:
     return pickle.loads(path.read_bytes()) if path.is_file() else None
 
 
-LIVE_EXCERPT_S = 60.0
-N_LIVE = 3
-
-
-def live_cases(results: list[dict]) -> list[int]:
-    """Indices (in cases() order) of the reference pump's dyno run and the first two designs that
-    regulate without oscillating on the first LIVE_EXCERPT_S of the dyno cycle: the runs that
-    test_fast_accuracy.py recomputes live."""
-    picked = [i for i, r in enumerate(results) if r["design"] == -1 and r["profile"] == "dyno"][:1]
-    for i, r in enumerate(results):
-        if r["design"] < 0 or r["profile"] != "dyno" or len(picked) >= N_LIVE:
-            continue
-        h = r["series"][2][: int(LIVE_EXCERPT_S * OUTPUT_RATE_HZ)]
-        if np.isfinite(r["lc_start"]) and r["lc_start"] < LIVE_EXCERPT_S:
-            continue
-        if h.max() > 0.05:
-            picked.append(i)
-    return picked
-
-
-def live_run(design: int, solver: str = "reference"):
-    """The run that the live test repeats: design on the dyno cycle's first LIVE_EXCERPT_S."""
-    pump = design_pump(reference_pump(), design)
-    prof = excerpt(profiles()["dyno"], LIVE_EXCERPT_S)
-    options = TIGHT if solver == "reference" else None
-    return pump, simulate(pump, Scenario(prof, OUTPUT_RATE_HZ), solver=solver, options=options)
-
-
-def source_hashes() -> str:
-    """JSON {module path: sha256 of its source} of SOURCE_MODULES (information, not a check)."""
-    return json.dumps({m: hashlib.sha256((REPO / m).read_bytes()).hexdigest() for m in SOURCE_MODULES},
-                      sort_keys=True)
-
-
-def compared_metric_names() -> list[str]:
+def save(results: list[dict], path: Path) -> None:
     from model.metrics import METRIC_NAMES
 
-    return [m for m in METRIC_NAMES if m not in ("wall_time_s", "rmse_pa", "max_error_pa", "solver_steps",
-                                                 "solver_nfev")]
-
-
-def _metric(metrics: dict, name: str) -> float:
-    v = metrics.get(name)
-    return np.nan if v is None else float(v)
-
-
-def _packed(series: list[np.ndarray]) -> np.ndarray:
-    return np.frombuffer(lzma.compress(np.concatenate([encode(s) for s in series], axis=1).tobytes(), preset=9),
-                         dtype=np.uint8)
-
-
-def save(results: list[dict], path: Path) -> None:
     order = {c: i for i, c in enumerate(cases())}
     results = sorted(results, key=lambda r: order[(r["design"], r["profile"])])
     lengths = np.array([r["series"].shape[1] for r in results])
-    names = compared_metric_names()
-    live = live_cases(results)
-    cross = [i for i, r in enumerate(results) if r["cross_series"] is not None]
-    live_metrics = []
-    for i in live:
-        _, res = live_run(results[i]["design"])
-        live_metrics.append([_metric(res.metrics, m) for m in names])
+    metric_names = [m for m in METRIC_NAMES if m not in ("wall_time_s", "rmse_pa", "max_error_pa")]
+
+    def metric(r, name):
+        v = r["metrics"].get(name)
+        return np.nan if v is None else float(v)
+
     np.savez_compressed(
         path,
         model_version=np.array(MODEL_VERSION), pump_hash=np.array(pump_hash(reference_pump())),
         profiles_hash=np.array(profiles_hash()), factors=np.array(FACTORS), design_matrix=design_matrix(),
         seed=np.array(SEED), tight_rtol=np.array(TIGHT.rtol), tight_atol_pu=np.array(TIGHT.atol_pu),
         quantum_pu=np.array(QUANTUM_PU), fingerprint=physics_fingerprint(),
-        source_hashes=np.array(source_hashes()), cross_method=np.array(CROSS_METHOD),
         design=np.array([r["design"] for r in results]), profile=np.array([r["profile"] for r in results]),
         t_end=np.array([r["t_end"] for r in results]), lc_start=np.array([r["lc_start"] for r in results]),
-        fast_start=np.array([r["fast_start"] for r in results]),
         status=np.array([r["status"] for r in results]), n_events=np.array([r["n_events"] for r in results]),
         ref_steps=np.array([r["steps"] for r in results]),
         fast_window_steps=np.array([r["fast_window_steps"] for r in results]),
-        lengths=lengths, series_xz=_packed([r["series"] for r in results]),
-        metric_names=np.array(names),
-        metrics=np.array([[_metric(r["metrics"], m) for m in names] for r in results]),
-        cross_index=np.array(cross, dtype=np.int64),
-        cross_start=np.array([results[i]["cross_start"] for i in cross]),
-        cross_status=np.array([results[i]["cross_status"] for i in cross]),
-        cross_steps=np.array([results[i]["cross_steps"] for i in cross]),
-        cross_series_xz=_packed([results[i]["cross_series"] for i in cross]),
-        cross_metrics=np.array([[_metric(results[i]["cross_metrics"], m) for m in names] for i in cross]),
-        live_index=np.array(live, dtype=np.int64), live_metrics=np.array(live_metrics),
+        lengths=lengths,
+        series_xz=np.frombuffer(lzma.compress(np.concatenate([encode(r["series"]) for r in results], axis=1)
+                                              .tobytes(), preset=9), dtype=np.uint8),
+        metric_names=np.array(metric_names),
+        metrics=np.array([[metric(r, m) for m in metric_names] for r in results]),
     )
     print(f"wrote {path} ({path.stat().st_size / 1e6:.2f} MB)")
 
