@@ -18,7 +18,7 @@ call per run:
     ``solver._atol``.  Without it the quasi-static velocities (~1e-5 m/s) make every profile
     knot collapse the step to 1e-4 s, for no gain in the positions or pressures;
   - *unstable modes*: a Jacobian eigenvalue with positive real part caps the step at
-    ``_STAB_CAP/|lambda|`` and the Jacobian is refreshed at least every ``_JAC_MAX_AGE_S``.  An
+    ``stops.STABILITY_CAP / |lambda|`` and the Jacobian is refreshed at least every ``_JAC_MAX_AGE_S``.  An
     L-stable method taking h*|lambda| >> 1 damps every mode, the unstable ones too, and would
     glide along an unstable equilibrium instead of developing its limit cycle (it does, at
     rtol 1e-3, for the thesis damping);
@@ -72,34 +72,27 @@ import numpy as np
 from numba.core import cgutils
 from numba.extending import intrinsic
 
-from . import kernels
+from . import kernels, stops
 from .profiles import SpeedProfile
-from .solver import (BODY_NAMES, FREE, LOWER, STATUS_FAILED, STATUS_OK, STATUS_TIMEOUT, UPPER,
-                     SAMPLE_FRACTIONS, SolverOptions, Trajectory, _atol, output_grid)
-from .system import RELEASE_STROKES, OperatingPoint, PumpSystem
+from .solver import SAMPLE_FRACTIONS, SolverOptions, Trajectory, _atol, output_grid
+from .stops import (CRACK_CLOSE, CRACK_OPEN, FREE, HIT_LOWER, HIT_UPPER, LEAVE_LOWER, LEAVE_UPPER, LOWER, UPPER,
+                    Event, Status)
+from .system import OperatingPoint, PumpSystem
 
-__all__ = ["integrate_fast", "operating_points", "DEFAULT_OPTIONS", "EVENT_NAMES", "KERNELS_DIGEST"]
+__all__ = ["integrate_fast", "operating_points", "DEFAULT_OPTIONS", "KERNELS_DIGEST"]
 
 # Tolerances used when no options are given, sized to the 0.5 % pu accuracy target: over the
 # 202 runs of tests/integration/test_fast_accuracy.py the largest error is ~1e-3 pu.
 DEFAULT_OPTIONS = SolverOptions(rtol=1e-4, atol_pu=1e-6)
 
 _WALL_CHECK_STEPS = 128   # read the wall clock every this many steps (~1 us each: <0.1 % of a run)
-_EVENT_EPS = 1e-12        # stop events fire 1e-12 strokes beyond the stop, as in solver.py
-_RELEASE_STROKES = RELEASE_STROKES  # release margin in strokes of spring force (PumpSystem.release_margin)
+_EVENT_EPS = stops.EVENT_EPS  # stop events fire this many strokes beyond the stop (model/stops.py)
 _VELOCITY_RATE = 1e3      # [1/s] velocity tolerance >= position tolerance per millisecond
-_STAB_CAP = 0.5           # h*|lambda| limit for unstable modes
 _JAC_MAX_AGE_S = 0.5      # refresh the Jacobian (and the stability check) at least this often
 _KNOT_GROWTH = 2.0
 _FRACTIONS = np.array(SAMPLE_FRACTIONS, dtype=float)  # where each step's dense output is sampled
 _MAX_STEP_S = 2.0         # bounds the span of one dense-output polynomial (see the docstring)
 
-# event codes: body * 8 + kind
-_HIT_LOWER, _HIT_UPPER, _LEAVE_LOWER, _LEAVE_UPPER, _CRACK_OPEN, _CRACK_CLOSE = range(6)
-_KIND_TEXT = ("hits lower stop", "hits upper stop", "leaves lower stop", "leaves upper stop",
-              "cracks open", "closes")
-EVENT_NAMES = {body * 8 + kind: f"{BODY_NAMES[body]} {text}"
-               for body in (0, 1) for kind, text in enumerate(_KIND_TEXT)}
 
 
 # -- the kernels, compiled -------------------------------------------------------------------
@@ -116,7 +109,8 @@ def _compiled_kernels() -> dict:
 _K = _compiled_kernels()
 _k_rhs = _K["rhs"]
 _k_static_forces = _K["static_forces"]
-_k_operating_point = _K["operating_point"]
+_k_frame_point = _K["frame_point"]
+_N_FIELDS = len(kernels.FRAME_POINT_FIELDS)
 KERNELS_DIGEST = hashlib.sha256(Path(kernels.__file__).read_bytes()).hexdigest()
 
 # -- Radau IIA(5) coefficients (scipy.integrate._ivp.radau) ------------------------------------
@@ -225,52 +219,12 @@ def _fun(t, y, out, seg, held, table, kc):
     out[0], out[1], out[2], out[3] = d0, d1, d2, d3
 
 
-@_jit
-def _stability_cap(jac, held):
-    """Largest step h with h*|lambda| <= _STAB_CAP over the unstable eigenvalues (inf if none).
-
-    Radau IIA(5) damps a mode by ~4e-4 (h|lambda|)^6 per step, so at h|lambda| = 0.5 only growth
-    rates below ~1e-2/s of a 250 Hz mode would be lost.  A held body's rows are zero, so its
-    eigenvalues are 0 and the free body's 2x2 block decides; with both free the Routh-Hurwitz
-    test screens out the (usual) stable case before any eigenvalue is computed.
-    """
-    if (held[0] and held[1]) or not np.isfinite(jac).all():  # non-finite: Newton fails on its own
-        return np.inf
-    if held[0] or held[1]:
-        i = 2 if held[0] else 0
-        tr = jac[i, i] + jac[i + 1, i + 1]
-        det = jac[i, i] * jac[i + 1, i + 1] - jac[i, i + 1] * jac[i + 1, i]
-        if tr < 0.0 and det > 0.0:
-            return np.inf
-        disc = 0.25 * tr * tr - det
-        if disc < 0.0:  # complex pair tr/2 +- i*sqrt(-disc), |lambda| = sqrt(det)
-            return _STAB_CAP / math.sqrt(det) if tr > 0.0 else np.inf
-        big = 0.5 * tr + math.sqrt(disc)
-        return _STAB_CAP / big if big > 0.0 else np.inf
-    # characteristic polynomial l^4 + a1 l^3 + a2 l^2 + a3 l + a4 (Faddeev-LeVerrier)
-    m = np.eye(_N)
-    am = np.zeros((_N, _N))
-    a = np.zeros(_N + 1)
-    for k in range(1, _N + 1):
-        for i in range(_N):  # am = jac @ m, by loops: no BLAS, no thread-count dependence
-            for j in range(_N):
-                acc = 0.0
-                for n in range(_N):
-                    acc += jac[i, n] * m[n, j]
-                am[i, j] = acc
-        a[k] = -np.trace(am) / k
-        m[:, :] = am
-        for i in range(_N):
-            m[i, i] += a[k]
-    a1, a2, a3, a4 = a[1], a[2], a[3], a[4]
-    if a1 > 0.0 and a2 > 0.0 and a3 > 0.0 and a4 > 0.0 and a1 * a2 > a3 and a3 * (a1 * a2 - a3) > a1 * a1 * a4:
-        return np.inf
-    lam = np.linalg.eigvals(jac.astype(np.complex128))
-    cap = np.inf
-    for i in range(len(lam)):
-        if lam[i].real > 0.0:
-            cap = min(cap, _STAB_CAP / abs(lam[i]))
-    return cap
+# the stop semantics of model/stops.py, compiled (the reference solver runs the same functions)
+_stability_cap = _jit(stops.stability_cap)
+_settled_mode = _jit(stops.settled_mode)
+_transition_kind = _jit(stops.transition_kind)
+_release_margin = _jit(stops.release_margin)
+_event_code = _jit(stops.event_code)
 
 
 @_jit
@@ -546,7 +500,7 @@ def _event_value(kind, body, t, y, seg, lower, upper, overlap, table, kc):
         return y[2 * body] - upper[body] - _EVENT_EPS * upper[body]
     if kind == 2 or kind == 4:
         f_s, f_r = _k_static_forces(seg[1] + seg[2] * (t - seg[0]), y[0], y[2], table, kc)
-        margin = _RELEASE_STROKES * (kc.k_s if body == 0 else kc.k_r) * upper[body]
+        margin = _release_margin(kc.k_s if body == 0 else kc.k_r, upper[body])
         return (f_s if body == 0 else f_r) + (-margin if kind == 2 else margin)
     return y[0] - overlap
 
@@ -642,25 +596,11 @@ def _settle(n_rpm, y, t, mode, skip, lower, upper, table, kc, ev_t, ev_c, nev):
         if skip[body]:
             continue
         force = f_s if body == 0 else f_r
-        x, v = y[2 * body], y[2 * body + 1]
-        at_lower = x <= lower[body] and v <= 0.0
-        at_upper = x >= upper[body] and v >= 0.0
         old = mode[body]
-        if at_lower and force <= 0.0:
-            new = LOWER
-        elif at_upper and force >= 0.0:
-            new = UPPER
-        else:
-            new = FREE
+        new = _settled_mode(y[2 * body], y[2 * body + 1], force, lower[body], upper[body])
         if new != old:
             mode[body] = new
-            if new == LOWER:
-                kind = _HIT_LOWER
-            elif new == UPPER:
-                kind = _HIT_UPPER
-            else:
-                kind = _LEAVE_LOWER if old == LOWER else _LEAVE_UPPER
-            ev_t, ev_c, nev = _push_event(ev_t, ev_c, nev, t, body * 8 + kind)
+            ev_t, ev_c, nev = _push_event(ev_t, ev_c, nev, t, _event_code(body, _transition_kind(old, new)))
             changed = True
     return changed, ev_t, ev_c, nev
 
@@ -681,12 +621,12 @@ def _transition(y, t, n_rpm, mode, fired, m_ev, ev_kind, ev_body, skip, lower, u
                 skip[body] = True
     for e in range(m_ev):
         if fired[e] and ev_kind[e] == 3:
-            ev_t, ev_c, nev = _push_event(ev_t, ev_c, nev, t, _CRACK_OPEN if y[1] > 0.0 else _CRACK_CLOSE)
+            ev_t, ev_c, nev = _push_event(ev_t, ev_c, nev, t, _event_code(0, CRACK_OPEN if y[1] > 0.0 else CRACK_CLOSE))
     for body in range(2):
         if skip[body]:
-            kind = _LEAVE_LOWER if mode[body] == LOWER else _LEAVE_UPPER
+            kind = _transition_kind(mode[body], FREE)
             mode[body] = FREE
-            ev_t, ev_c, nev = _push_event(ev_t, ev_c, nev, t, body * 8 + kind)
+            ev_t, ev_c, nev = _push_event(ev_t, ev_c, nev, t, _event_code(body, kind))
     _, ev_t, ev_c, nev = _settle(n_rpm, y, t, mode, skip, lower, upper, table, kc, ev_t, ev_c, nev)
     return ev_t, ev_c, nev
 
@@ -896,15 +836,15 @@ def _build(kernels_digest: str):
 
     @numba.njit(cache=True, error_model="numpy")
     def points(kc, table, speed_rpm, states):
-        """Kernel operating points (Q_p, Q_c, Q_e, P_g, P1, dP_o, h, e) of each row; NaN rows stay NaN."""
+        """kernels.frame_point of each row (kernels.FRAME_POINT_FIELDS order); NaN rows stay NaN."""
         _ = kernels_digest  # noqa: F841
         n = len(speed_rpm)
-        res = np.full((n, 8), np.nan)
+        res = np.full((n, _N_FIELDS), np.nan)
         table, speed_rpm, states, out = _borrowed(table), _borrowed(speed_rpm), _borrowed(states), _borrowed(res)
         for i in range(n):
             if math.isfinite(speed_rpm[i]) and math.isfinite(states[i, 0]) and math.isfinite(states[i, 2]):
-                r = _k_operating_point(speed_rpm[i], states[i, 0], states[i, 2], table, kc)
-                for j in range(8):
+                r = _k_frame_point(speed_rpm[i], states[i, 0], states[i, 2], table, kc)
+                for j in range(_N_FIELDS):
                     out[i, j] = r[j]
         return res
 
@@ -927,18 +867,19 @@ def _constants(system: PumpSystem) -> kernels.Constants:
 
 
 def operating_points(system: PumpSystem, engine_speed_rpm, states) -> OperatingPoint:
-    """:meth:`PumpSystem.operating_point` of each row of states (n x 4), from the compiled kernels.
+    """The operating point of each row of states (n x 4): :func:`kernels.frame_point`, compiled, in a loop.
 
-    Agrees with the vectorised version to rounding (the same equations; the control-flow Newton
-    stops per point instead of when all points have converged).
+    The one way arrays of outputs are computed (the output frame of both solvers, the steady
+    curves, the metrics' dense samples), so they are the integrated equations themselves.
     """
+    states = np.ascontiguousarray(np.asarray(states, dtype=float).reshape(-1, 4))
     speed = np.array(np.broadcast_to(np.asarray(engine_speed_rpm, dtype=float), (len(states),)))
-    r = _points(_constants(system), np.asarray(system.table, dtype=float), speed,
-                np.ascontiguousarray(np.asarray(states, dtype=float).reshape(-1, 4)))
-    qp, qc, qe, pg, p1, dpo, h, e = r.T
+    r = _points(_constants(system), np.asarray(system.table, dtype=float), speed, states)
+    qp, qc, qe, pg, p1, dpo, h, e, v, ratio = r.T
     return OperatingPoint(engine_speed_rpm=speed, pump_flow_m3s=qp, engine_flow_m3s=qe, control_flow_m3s=qc,
                           gallery_pressure_pa=pg, outlet_pressure_pa=p1, spring_chamber_pressure_pa=p1 - dpo,
-                          orifice_dp_pa=dpo, valve_opening_m=h, eccentricity_m=e)
+                          orifice_dp_pa=dpo, valve_opening_m=h, eccentricity_m=e,
+                          valve_window_velocity_ms=v, valve_window_bernoulli_ratio=ratio)
 
 
 def integrate_fast(system: PumpSystem, profile: SpeedProfile, output_rate_hz: float = 10.0,
@@ -963,18 +904,18 @@ def integrate_fast(system: PumpSystem, profile: SpeedProfile, output_rate_hz: fl
         atol, typ, np.asarray(system.lower, dtype=float), np.asarray(system.upper, dtype=float),
         float(system.pump.spool.overlap), min(float(options.max_step_s), _MAX_STEP_S), wall,
         int(options.max_events), int(options.max_zero_length_restarts), _FRACTIONS)
-    status = int(status)
-    if status == STATUS_OK:
+    status = Status(int(status))
+    if status == Status.OK:
         message = "ok"
-    elif status == STATUS_FAILED:
+    elif status == Status.FAILED:
         message = f"integration failed at t={t_stop:.6g} s: required step size is less than spacing between numbers"
-    elif status == STATUS_TIMEOUT:
+    elif status == Status.TIMEOUT:
         message = f"wall-time limit {options.wall_time_limit_s:g} s reached at t={t_stop:.6g} s"
     else:
         message = f"too many stop events near t={t_stop:.6g} s"
     return Trajectory(time_s=grid, states=out, step_time_s=step_t, step_states=step_y,
-                      events=[(float(t), EVENT_NAMES[int(c)]) for t, c in zip(ev_t, ev_c)],
-                      success=status == STATUS_OK, status=status, message=message, nsteps=int(nsteps),
+                      events=tuple((float(t), Event(int(c))) for t, c in zip(ev_t, ev_c)),
+                      success=status == Status.OK, status=status, message=message, nsteps=int(nsteps),
                       nfev=int(nfev), wall_time_s=time.perf_counter() - wall0,
                       grid_operating_point=operating_points(system, profile.speed(grid), out),
                       sample_time_s=smp_t, sample_states=smp_y,

@@ -12,7 +12,7 @@ import numpy as np
 from .params import Geometry
 
 __all__ = ["ring_distance", "ring_distance_cosine_law", "chamber_area", "displacement_integrated",
-           "displacement_closed_form", "DisplacementTable", "pump_flow"]
+           "displacement_closed_form", "DisplacementTable"]
 
 
 def ring_distance(theta, eccentricity_m, ring_radius_m):
@@ -88,8 +88,3 @@ class DisplacementTable:
 
     def __call__(self, eccentricity_m):
         return np.interp(eccentricity_m, self.eccentricity_m, self.displacement_m3)
-
-
-def pump_flow(displacement_m3, engine_speed_rpm, speed_ratio: float = 1.0, volumetric_efficiency=1.0):
-    """Q_pump = eta_v D n_pump / 60 [m3/s] with n_pump = speed_ratio n_engine (docs/model.md, "Equations")."""
-    return volumetric_efficiency * displacement_m3 * speed_ratio * np.asarray(engine_speed_rpm) / 60.0

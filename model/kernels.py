@@ -1,12 +1,16 @@
-"""Scalar kernels of the right-hand side, in the subset of Python that numba compiles.
+"""The model's equations, each in one scalar function, in the subset of Python that numba compiles.
 
-The vectorised sub-models (:mod:`geometry`, :mod:`circuit`, :mod:`valve`, :mod:`ring`) are the
-documented physics; these kernels evaluate exactly the same equations for one state, fast enough
-for a plain-Python right-hand side (the reference solver) and unchanged under ``numba.njit``
-(the fast solver).  ``tests/unit/test_kernels.py`` checks them against the vectorised functions.
+This module is the only implementation of the thesis' algebra and force balances (docs/model.md,
+"Equations"): the reference solver calls these functions as plain Python, the compiled solver
+(:mod:`model.fast`) calls numba compilations of the very same code objects, and the output frame,
+the steady solver and the stability analysis evaluate them too (arrays through
+:func:`model.fast.operating_points`, a compiled loop over :func:`frame_point`).  The displacement
+D(e) is tabulated once per geometry by :mod:`model.geometry` (eqs 2.2-2.5) and interpolated here.
 
 Parameters travel as a :class:`Constants` named tuple of floats (numba passes it by value) and
-the displacement table as an evenly spaced array over [0, e_max].
+the displacement table as an evenly spaced array over [0, e_max].  SI throughout.  Tests:
+``tests/unit/test_valve.py`` (window, restrictor, split: closed forms and quadrature),
+``tests/unit/test_forces.py`` (eqs 2.1, 2.6), ``tests/unit/test_system.py`` (conservation).
 """
 from __future__ import annotations
 
@@ -17,11 +21,14 @@ import numpy as np
 
 from .params import MAX_COEFFICIENTS, Pump
 
-__all__ = ["Constants", "constants", "FLOW_LAW_CODES", "displacement", "split", "control_flow",
-           "operating_point", "static_forces", "rhs"]
+__all__ = ["Constants", "constants", "FLOW_LAW_CODES", "VON_MISES_CD", "displacement", "gallery_pressure",
+           "ofca_pressure_drop", "valve_opening", "segment", "window", "wuest_cd", "restrictor_resistance",
+           "restrictor_flow", "split", "control_flow", "operating_point", "spool_force", "ring_force",
+           "static_forces", "rhs", "window_velocity", "frame_point", "FRAME_POINT_FIELDS"]
 
 FLOW_LAW_CODES = {"poiseuille": 0.0, "orifice": 1.0, "combined": 2.0}
 MAX_POLY = MAX_COEFFICIENTS  # c0..c3 carried; the pump's checks refuse longer polynomials
+VON_MISES_CD = 0.611  # sharp-edged orifice, Re > ~100 (thesis section 2.2, Fig 2.11)
 
 
 class Constants(NamedTuple):
@@ -98,7 +105,12 @@ def displacement(e, table, k):
     return table[i] + f * (table[i + 1] - table[i])
 
 
-def _gallery(qe, k):
+def gallery_pressure(qe, k):
+    """(P_g [Pa], dP_g/dQ_e [Pa s/m3]) of the engine gallery at engine flow Q_e [m3/s].
+
+    P_g = max(0, g0 + g1 Q + g2 Q^2 + g3 Q^3): the lube-survey fit of thesis Fig 2.5 (a cubic at
+    most; the pump's checks refuse longer polynomials), clamped at 0 below the fit's root.
+    """
     p = ((k.g3 * qe + k.g2) * qe + k.g1) * qe + k.g0
     dp = (3.0 * k.g3 * qe + 2.0 * k.g2) * qe + k.g1
     if p <= 0.0:
@@ -106,29 +118,65 @@ def _gallery(qe, k):
     return p, dp
 
 
-def _ofca(qe, k):
+def ofca_pressure_drop(qe, k):
+    """(dP_OFCA [Pa], its slope [Pa s/m3]) of the oil filter and cooler at Q_e: the rig fit of Fig 2.7."""
     p = ((k.o3 * qe + k.o2) * qe + k.o1) * qe + k.o0
     dp = (3.0 * k.o3 * qe + 2.0 * k.o2) * qe + k.o1
     return p, dp
 
 
-def _window(h, k):
-    """(segment area, laminar conductance) of the uncovered hole (eqs 2.7, 2.8, 2.10)."""
-    r = k.r_h
+def valve_opening(x_s, k):
+    """Uncovered height of the hole h = clip(x_s - overlap, 0, d_h) [m] (docs/model.md, "Equations")."""
+    return min(max(x_s - k.overlap, 0.0), 2.0 * k.r_h)
+
+
+def segment(h, r):
+    """(area [m2], chord b [m]) of the circular segment of a hole of radius r uncovered to height h.
+
+    A = r^2/2 (alpha - sin alpha), alpha = 2 acos((r - h) / r) (eqs 2.7, 2.8): 0 at h = 0, pi r^2
+    at h = 2 r.  b is the segment's chord, and d_h once h > r (eq 2.10's width).
+    """
     if h <= 0.0:
         return 0.0, 0.0
     hh = min(h, 2.0 * r)
     c = (r - hh) / r
     c = min(1.0, max(-1.0, c))
-    # A = r^2/2 (alpha - sin alpha), alpha = 2 acos c, with sin alpha = 2 c sqrt(1 - c^2) and
-    # r sqrt(1 - c^2) = sqrt(hh (2r - hh)): half the chord while hh <= r (one libm call fewer)
+    # with sin alpha = 2 c sqrt(1 - c^2) and r sqrt(1 - c^2) = sqrt(hh (2r - hh)): half the chord
+    # while hh <= r (one libm call fewer)
     half_chord = math.sqrt(max(hh * (2.0 * r - hh), 0.0))
     area = r * (r * math.acos(c) - c * half_chord)
     chord = 2.0 * half_chord if hh <= r else 2.0 * r
+    return area, chord
+
+
+def window(h, k):
+    """(segment area [m2], laminar conductance K [m3/(s Pa)]) of the uncovered hole.
+
+    K = b h_eq^3 / (12 mu l) with h_eq = A / b (eq 2.10; l = the valve wall thickness).
+    """
+    area, chord = segment(h, k.r_h)
     if chord <= 0.0:
         return area, 0.0
     h_eq = area / chord
     return area, chord * h_eq ** 3 / (12.0 * k.mu * k.wall)
+
+
+def wuest_cd(re, delta, cap):
+    """C_d(Re) = min(cap, delta sqrt(Re)): Wuest's laminar rise, capped at von Mises' value (Fig 2.11).
+
+    Continuous at Re* = (cap / delta)^2 by construction.
+    """
+    return min(cap, delta * math.sqrt(max(re, 0.0)))
+
+
+def restrictor_resistance(cd, k):
+    """a_o [Pa s^2/m6] of the restrictor, dP_o = a_o Q^2 with a_o = rho / (2 (C_d A_o)^2) (eq 2.11)."""
+    return 0.5 * k.rho / (cd * k.area_o) ** 2
+
+
+def restrictor_flow(dp_o, cd, k):
+    """Q = C_d A_o sqrt(2 dP_o / rho) [m3/s] through the restrictor (eq 2.11, standard form)."""
+    return math.sqrt(max(dp_o, 0.0) / restrictor_resistance(cd, k))
 
 
 def _split_cd(p1, area_v, kv, cd, k):
@@ -138,8 +186,14 @@ def _split_cd(p1, area_v, kv, cd, k):
 
 
 def _split_flow(p1, area_v, kv, cd, k):
-    """(Q, dP_orifice, dQ/dP1) for a restrictor C_d and a window (area, conductance) (eqs 2.11-2.13)."""
-    a_o = 0.5 * k.rho / (cd * k.area_o) ** 2
+    """(Q, dP_orifice, dQ/dP1) for a restrictor C_d and a window (area, conductance) (eqs 2.11-2.13).
+
+    The valve exits to the sump, so P1 = dP_valve + dP_orifice with one flow through both; the
+    window law (``valve.flow_law``) has a closed form for each: Poiseuille (eq 2.10, the thesis),
+    orifice (dP_v = a_v Q^2, a_v = rho / (2 (C_dv A)^2)) and combined (dP_v = Q / K + a_v Q^2, the
+    default: docs/model.md, "Valve window flow law").
+    """
+    a_o = restrictor_resistance(cd, k)
     if area_v <= 0.0 or p1 <= 0.0:
         return 0.0, 0.0, 0.0
     if k.law == 0.0:  # Q = c s, s = 2 K P1 / (c + r), r = sqrt(c^2 + 4 K^2 P1), dP_o = s^2
@@ -159,7 +213,7 @@ def _split_flow(p1, area_v, kv, cd, k):
 
 def split(p1, h, k):
     """Control flow and restrictor drop for outlet pressure p1 and opening h (eqs 2.11-2.13)."""
-    area_v, kv = _window(h, k)
+    area_v, kv = window(h, k)
     return _split_window(p1, area_v, kv, k)
 
 
@@ -171,7 +225,7 @@ def _split_window(p1, area_v, kv, k):
     for _ in range(200):
         q, dp = _split_cd(p1, area_v, kv, cd, k)
         re = 4.0 * q / (math.pi * k.d_o * k.nu)
-        cd_new = max(min(k.cd_o, k.wuest_delta * math.sqrt(re)), 1e-6)
+        cd_new = max(wuest_cd(re, k.wuest_delta, k.cd_o), 1e-6)
         if abs(cd_new - cd) <= 1e-13 * k.cd_o:
             cd = cd_new
             break
@@ -190,11 +244,11 @@ def _control_flow_guess(qp, area_v, kv, k):
     """
     if k.wuest != 0.0 or k.law == 1.0 or kv <= 0.0:
         return 0.0
-    a = 0.5 * k.rho / (k.cd_o * k.area_o) ** 2
+    a = restrictor_resistance(k.cd_o, k)
     if k.law == 2.0:
         a += 0.5 * k.rho / (k.cd_valve * area_v) ** 2
-    pg, dpg = _gallery(qp, k)
-    do, ddo = _ofca(qp, k)
+    pg, dpg = gallery_pressure(qp, k)
+    do, ddo = ofca_pressure_drop(qp, k)
     c = kv * (pg + do)
     if pg <= 0.0 or c <= 0.0:
         return 0.0
@@ -211,20 +265,20 @@ def _control_flow_guess(qp, area_v, kv, k):
 def control_flow(qp, h, k):
     """(Q_c, dP_orifice, Q_engine, P_g, P1) with Q_c = split(P1(Q_p - Q_c), h) (system.control_flow)."""
     if h <= 0.0:
-        pg, _ = _gallery(qp, k)
-        dpo_, _ = _ofca(qp, k)
+        pg, _ = gallery_pressure(qp, k)
+        dpo_, _ = ofca_pressure_drop(qp, k)
         return 0.0, 0.0, qp, pg, pg + dpo_
     if k.subtract_control == 0.0:
-        pg, _ = _gallery(qp, k)
-        do, _ = _ofca(qp, k)
+        pg, _ = gallery_pressure(qp, k)
+        do, _ = ofca_pressure_drop(qp, k)
         q, dp = split(pg + do, h, k)
         return q, dp, qp, pg, pg + do
-    area_v, kv = _window(h, k)  # the opening is fixed during the iteration
+    area_v, kv = window(h, k)  # the opening is fixed during the iteration
     qc, lo, hi = _control_flow_guess(qp, area_v, kv, k), 0.0, qp
     for _ in range(50):
         qe = qp - qc
-        pg, dpg = _gallery(qe, k)
-        do, ddo = _ofca(qe, k)
+        pg, dpg = gallery_pressure(qe, k)
+        do, ddo = ofca_pressure_drop(qe, k)
         p1 = pg + do
         if k.wuest == 0.0:  # the slope in closed form
             q, _, dq = _split_flow(p1, area_v, kv, k.cd_o, k)
@@ -247,8 +301,8 @@ def control_flow(qp, h, k):
         if done:
             break
     qe = qp - qc
-    pg, _ = _gallery(qe, k)
-    do, _ = _ofca(qe, k)
+    pg, _ = gallery_pressure(qe, k)
+    do, _ = ofca_pressure_drop(qe, k)
     q, dp = _split_window(pg + do, area_v, kv, k)
     return q, dp, qe, pg, pg + do
 
@@ -257,28 +311,72 @@ def operating_point(n_rpm, x_s, x_r, table, k):
     """(Q_p, Q_c, Q_e, P_g, P1, dP_o, h, e) at speed and positions (system.operating_point)."""
     e = k.e_max - x_r
     qp = displacement(e, table, k) * k.speed_ratio * n_rpm / 60.0
-    h = min(max(x_s - k.overlap, 0.0), 2.0 * k.r_h)
+    h = valve_opening(x_s, k)
     qc, dpo, qe, pg, p1 = control_flow(qp, h, k)
     return qp, qc, qe, pg, p1, dpo, h, e
+
+
+def spool_force(pg, x_s, v_s, k):
+    """Net force on the spool towards opening [N] (eq 2.6, with the spring's preload k_s x_s0).
+
+    F_s = P_g A_s - k_s (x_s0 + x_s) - b_s v_s.
+    """
+    return (pg * k.area_s - k.k_s * (k.x_s0 + x_s)) - k.b_s * v_s
+
+
+def ring_force(p1, p2, x_r, v_r, k):
+    """Net force on the ring towards the spring [N] (eq 2.1; x_r = 0 is the maximum-eccentricity stop).
+
+    F_r = P1 A1 - P2 A2 - k_r (x_r0 + x_r) - b_r v_r, with P2 = P1 - dP_orifice the spring-chamber
+    pressure.
+    """
+    return (p1 * k.a1 - p2 * k.a2 - k.k_r * (k.x_r0 + x_r)) - k.b_r * v_r
 
 
 def static_forces(n_rpm, x_s, x_r, table, k):
     """Net spool and ring forces at zero velocity [N] (eqs 2.6, 2.1)."""
     qp, qc, qe, pg, p1, dpo, h, e = operating_point(n_rpm, x_s, x_r, table, k)
-    f_s = pg * k.area_s - k.k_s * (k.x_s0 + x_s)
-    f_r = p1 * k.a1 - (p1 - dpo) * k.a2 - k.k_r * (k.x_r0 + x_r)
-    return f_s, f_r
+    return spool_force(pg, x_s, 0.0, k), ring_force(p1, p1 - dpo, x_r, 0.0, k)
 
 
 def rhs(n_rpm, x_s, v_s, x_r, v_r, held_s, held_r, table, k):
-    """(dx_s, dv_s, dx_r, dv_r); a held body has zero velocity and acceleration."""
-    f_s, f_r = static_forces(n_rpm, x_s, x_r, table, k)
+    """(dx_s, dv_s, dx_r, dv_r): Newton's law for both bodies (eqs 2.1, 2.6); a held body has zero
+    velocity and acceleration."""
+    qp, qc, qe, pg, p1, dpo, h, e = operating_point(n_rpm, x_s, x_r, table, k)
     if held_s:
         d0, d1 = 0.0, 0.0
     else:
-        d0, d1 = v_s, (f_s - k.b_s * v_s) / k.m_s
+        d0, d1 = v_s, spool_force(pg, x_s, v_s, k) / k.m_s
     if held_r:
         d2, d3 = 0.0, 0.0
     else:
-        d2, d3 = v_r, (f_r - k.b_r * v_r) / k.m_r
+        d2, d3 = v_r, ring_force(p1, p1 - dpo, x_r, v_r, k) / k.m_r
     return d0, d1, d2, d3
+
+
+def window_velocity(qc, h, p2, k):
+    """(v [m/s], v / v_B): mean velocity Q_c / A(h) in the uncovered window and its ratio to the
+    Bernoulli limit v_B = sqrt(2 dP_valve / rho), dP_valve = P2 (the window exits to the sump).
+
+    No real flow exceeds v_B, so a ratio > 1 marks a window law outside its validity (docs/model.md,
+    "Valve window flow law").  Both are 0 where no flow passes; NaN where the flow has no area or
+    no pressure drop to drive it.
+    """
+    if qc == 0.0:
+        return 0.0, 0.0
+    area, _ = segment(h, k.r_h)
+    v_limit = math.sqrt(2.0 * max(p2, 0.0) / k.rho)
+    v = qc / area if area > 0.0 else math.nan
+    return v, (v / v_limit if v_limit > 0.0 else math.nan)
+
+
+FRAME_POINT_FIELDS = ("pump_flow_m3s", "control_flow_m3s", "engine_flow_m3s", "gallery_pressure_pa",
+                      "outlet_pressure_pa", "orifice_dp_pa", "valve_opening_m", "eccentricity_m",
+                      "valve_window_velocity_ms", "valve_window_bernoulli_ratio")
+
+
+def frame_point(n_rpm, x_s, x_r, table, k):
+    """Every algebraic output at one speed and positions, in FRAME_POINT_FIELDS order."""
+    qp, qc, qe, pg, p1, dpo, h, e = operating_point(n_rpm, x_s, x_r, table, k)
+    v, ratio = window_velocity(qc, h, p1 - dpo, k)
+    return qp, qc, qe, pg, p1, dpo, h, e, v, ratio

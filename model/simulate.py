@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
@@ -11,15 +11,14 @@ import pandas as pd
 from . import metrics as _metrics
 from .params import Pump
 from .profiles import SpeedProfile, SteadySpeeds
-from .solver import (STATUS_CHATTER, STATUS_FAILED, STATUS_OK, STATUS_TIMEOUT, SolverOptions, Trajectory,
-                     integrate)
+from .solver import SolverOptions, Trajectory, integrate
 from .steady import characteristic
+from .stops import HIT_LOWER, RING, SPOOL, Event, Status
 from .system import OUTPUT_UNITS, PumpSystem, output_frame
-from .valve import window_velocity
 
 __all__ = ["Scenario", "SimulationResult", "simulate", "SOLVERS", "OUTPUT_UNITS", "STATUS_NAMES"]
 
-STATUS_NAMES = {STATUS_OK: "ok", STATUS_FAILED: "failed", STATUS_TIMEOUT: "timeout", STATUS_CHATTER: "chattering"}
+STATUS_NAMES = {status: status.label for status in Status}
 
 
 def _fast(system, profile, output_rate_hz, options):
@@ -50,8 +49,14 @@ class Scenario:
             raise ValueError(f"output_rate_hz: got {self.output_rate_hz!r}; allowed: > 0 Hz")
 
 
-@dataclass
+@dataclass(frozen=True)
 class SimulationResult:
+    """One run's outcome, whatever the solver (a steady characteristic has no steps or events).
+
+    ``status`` is the label of a :class:`model.stops.Status` ("ok", "failed", "timeout",
+    "chattering"); ``events`` the solver's typed stop events, (time [s], :class:`model.stops.Event`).
+    """
+
     success: bool
     status: str
     message: str
@@ -60,37 +65,37 @@ class SimulationResult:
     steps: int = 0
     nfev: int = 0
     wall_time_s: float = 0.0
-    events: list = field(default_factory=list)
+    events: tuple = ()
 
 
 GRAZE_S = 1e-3  # a body that returns to its stop within this time only grazed it
 
 
-def _event_speed(trajectory: Trajectory, profile: SpeedProfile, names) -> float:
-    """Speed at the first event in ``names`` that is not a graze.
+def _event_speed(trajectory: Trajectory, profile: SpeedProfile, events: tuple[Event, ...]) -> float:
+    """Speed at the first of ``events`` that is not a graze.
 
     A part that leaves its stop and is back on it within GRAZE_S (a force touching zero at a
     speed maximum, say) has not opened; counting it would make the metric depend on whether a
     solver resolves a nanosecond excursion.
     """
-    events = trajectory.events
-    for i, (t, name) in enumerate(events):
-        if name not in names:
+    log = trajectory.events
+    for i, (t, event) in enumerate(log):
+        if event not in events:
             continue
-        body = name.split()[0]
-        back = next((t2 for t2, n2 in events[i + 1:] if n2.startswith(body) and "hits" in n2), None)
+        back = next((t2 for t2, e2 in log[i + 1:] if e2.body == event.body and e2.is_hit), None)
         if back is None or back - t > GRAZE_S:
             return float(profile.speed(t))
     return np.nan
 
 
-def _free_at_start(trajectory: Trajectory, body: str) -> bool:
+def _free_at_start(trajectory: Trajectory, body: int) -> bool:
     """Whether ``body`` starts off its lower stop: its force at t = 0 points away from the stop.
 
-    Both solvers log "<body> hits lower stop" at t = 0 when they hold a body there; a body
-    they do not hold opens at the first instant, below the profile's first speed.
+    Both solvers log the body's HIT_LOWER event at t = 0 when they hold it there; a body they do
+    not hold opens at the first instant, below the profile's first speed.
     """
-    return not any(t == 0.0 and name == f"{body} hits lower stop" for t, name in trajectory.events)
+    held = Event.of(body, HIT_LOWER)
+    return not any(t == 0.0 and event == held for t, event in trajectory.events)
 
 
 def simulate(pump: Pump, scenario: Scenario, *, solver: str = "reference", options: SolverOptions | None = None,
@@ -116,7 +121,7 @@ def simulate(pump: Pump, scenario: Scenario, *, solver: str = "reference", optio
     traj = SOLVERS[solver](system, profile, scenario.output_rate_hz, options)
     op = traj.grid_operating_point   # the fast solver's, with the speeds; else output_frame computes them
     frame = output_frame(system, traj.time_s, profile.speed(traj.time_s) if op is None else None, traj.states, op)
-    status = STATUS_NAMES[traj.status]
+    status = Status(traj.status).label
     if not traj.success:
         out = _metrics.nan_metrics()
     else:
@@ -125,20 +130,20 @@ def simulate(pump: Pump, scenario: Scenario, *, solver: str = "reference", optio
             frame, steps, pressure_base_pa=pump.per_unit.pressure,
             max_displacement_m3=float(system.displacement(pump.geometry.max_eccentricity)),
             speed_ratio=pump.geometry.speed_ratio, step_times_s=profile.step_times_s, measured=measured)
-        crack = ("spool cracks open",) if pump.spool.overlap > 0 else ("spool leaves lower stop",)
-        out["cracking_speed_rpm"] = _event_speed(traj, profile, crack)
-        out["onset_speed_rpm"] = _event_speed(traj, profile, ("ring leaves lower stop",))
+        crack = Event.SPOOL_CRACKS_OPEN if pump.spool.overlap > 0 else Event.SPOOL_LEAVES_LOWER_STOP
+        out["cracking_speed_rpm"] = _event_speed(traj, profile, (crack,))
+        out["onset_speed_rpm"] = _event_speed(traj, profile, (Event.RING_LEAVES_LOWER_STOP,))
         # a profile that starts above the cracking (onset) speed: the first opening lies below the
         # profile's first speed -- a flag and a message, not NaN alone.  The speed stays that of the
         # first opening the run does show (after the part came back to its stop), NaN if none.
-        out["open_from_start"] = _free_at_start(traj, "spool")
-        out["regulating_from_start"] = _free_at_start(traj, "ring")
+        out["open_from_start"] = _free_at_start(traj, SPOOL)
+        out["regulating_from_start"] = _free_at_start(traj, RING)
     message = (traj.message + _start_note(out, float(profile.speed(0.0)), "the valve is open", "the ring regulates")
                + _range_note(pump, float(np.max(profile.speeds_rpm))))
     wall = time.perf_counter() - wall0
     out.update(solver_steps=traj.nsteps, solver_nfev=traj.nfev, wall_time_s=wall)
     return SimulationResult(traj.success, status, message, frame, out, steps=traj.nsteps, nfev=traj.nfev,
-                            wall_time_s=wall, events=list(traj.events))
+                            wall_time_s=wall, events=tuple(traj.events))
 
 
 def _range_note(pump: Pump, top_speed_rpm: float) -> str:
@@ -166,7 +171,7 @@ def _samples(system: PumpSystem, traj, profile) -> dict[str, np.ndarray]:
     if op is None:
         op = system.operating_point(profile.speed(t), y[:, 0], y[:, 2])
     pump = system.pump
-    _, ratio = window_velocity(op.control_flow_m3s, op.valve_opening_m, op.spring_chamber_pressure_pa, pump)
+    ratio = op.valve_window_bernoulli_ratio
     return {"time_s": t, "gallery_pressure_pa": op.gallery_pressure_pa, "ring_position_m": y[:, 2],
             "eccentricity_pu": op.eccentricity_m / pump.geometry.max_eccentricity,
             "valve_opening_pu": op.valve_opening_m / pump.valve.hole_diameter,

@@ -1,29 +1,30 @@
 """Reference integration of the coupled spool/ring system with end stops and profile knots.
 
-The stops are the thesis' saturated integrators (docs/model.md, "Equations"), implemented by mode switching:
-a body is either *free* (both its states integrate) or *held* at a stop (position fixed, velocity
-zero).  A free body that reaches a stop is stopped there (its velocity is set to zero) and is held
-while its static force pushes into the stop; a held body is released the instant that force
-reverses (points away by more than ``PumpSystem.release_margin``, the spring force of 1e-12 of its
-stroke, so that a body held with exactly zero force stays held).  Every switch is located as a terminal event of ``scipy.integrate.solve_ivp`` and the
-integration restarts from it; the speed-profile knots are segment ends.  No clipping after the
-fact, no penalty spring.
+The stops are the thesis' saturated integrators (docs/model.md, "Equations"), implemented by mode
+switching with the rules of :mod:`model.stops` (shared with the compiled solver): a body is either
+*free* or *held* at a stop; a free body that reaches a stop is stopped there and held while its
+static force pushes into the stop; a held body is released when that force points away by more
+than its release margin.  Every switch is located as a terminal event of
+``scipy.integrate.solve_ivp`` and the integration restarts from it; the speed-profile knots are
+segment ends.  No clipping after the fact, no penalty spring.
 """
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
+from . import stops
 from .profiles import SpeedProfile
-from .system import PumpSystem, SPOOL, RING
+from .stops import (CRACK_CLOSE, CRACK_OPEN, FREE, LOWER, RING, SPOOL, STABILITY_CAP, UPPER, Event, Status,
+                    settled_mode, transition_kind)
+from .system import PumpSystem
 
-__all__ = ["SolverOptions", "Trajectory", "integrate", "output_grid", "FREE", "LOWER", "UPPER", "SolverTimeout"]
+__all__ = ["SolverOptions", "Trajectory", "integrate", "output_grid", "SolverTimeout", "STATUS_OK", "STATUS_FAILED",
+           "STATUS_TIMEOUT", "STATUS_CHATTER"]
 
-FREE, LOWER, UPPER = 0, 1, 2
-BODY_NAMES = ("spool", "ring")
-STATUS_OK, STATUS_FAILED, STATUS_TIMEOUT, STATUS_CHATTER = 0, -1, -2, -3
+STATUS_OK, STATUS_FAILED, STATUS_TIMEOUT, STATUS_CHATTER = Status.OK, Status.FAILED, Status.TIMEOUT, Status.CHATTER
 
 
 def _solve_ivp():
@@ -54,17 +55,18 @@ class SolverOptions:
     max_zero_length_restarts: int = 1000
 
 
-@dataclass
+@dataclass(frozen=True)
 class Trajectory:
-    """What :func:`integrate` returns: outputs on the grid plus the solver's own steps."""
+    """What both integrators return: outputs on the grid, the solver's own steps, its events and
+    its dense samples (every field set by both; the operating points only by the compiled one)."""
 
     time_s: np.ndarray
     states: np.ndarray                    # (n_out, 4) on the output grid
     step_time_s: np.ndarray               # accepted internal steps
     step_states: np.ndarray               # (n_steps, 4)
-    events: list[tuple[float, str]] = field(default_factory=list)
+    events: tuple[tuple[float, Event], ...] = ()
     success: bool = True
-    status: int = STATUS_OK
+    status: Status = Status.OK
     message: str = "ok"
     nsteps: int = 0
     nfev: int = 0
@@ -102,27 +104,17 @@ class _Modes:
         for body in (SPOOL, RING):
             if body in skip:
                 continue
-            x, v = y[2 * body], y[2 * body + 1]
-            at_lower = x <= sys_.lower[body] and v <= 0.0
-            at_upper = x >= sys_.upper[body] and v >= 0.0
             old = self.mode[body]
-            if at_lower and f[body] <= 0.0:
-                new = LOWER
-            elif at_upper and f[body] >= 0.0:
-                new = UPPER
-            else:
-                new = FREE
+            new = settled_mode(y[2 * body], y[2 * body + 1], f[body], sys_.lower[body], sys_.upper[body])
             if new != old:
                 self.mode[body] = new
-                what = {LOWER: "hits lower stop", UPPER: "hits upper stop"}.get(
-                    new, "leaves lower stop" if old == LOWER else "leaves upper stop")
-                events.append((t, f"{BODY_NAMES[body]} {what}"))
+                events.append((t, Event.of(body, transition_kind(old, new))))
 
 
 def _event_functions(system: PumpSystem, modes: _Modes, speed):
     """Terminal events for the current modes; each returns its body index via ``.body``."""
     fns = []
-    eps = 1e-12 * system.upper
+    eps = stops.EVENT_EPS * system.upper
     for body in (SPOOL, RING):
         lo, hi, m = system.lower[body], system.upper[body], modes.mode[body]
         i = 2 * body
@@ -175,25 +167,20 @@ def sample_times(t_steps: np.ndarray) -> np.ndarray:
 # Radau is L-stable: with h |lambda| >> 1 it damps every mode, the unstable ones too, and glides
 # along an unstable equilibrium instead of developing its limit cycle (at the default rtol 1e-6
 # it does, for a spool damping of 5 N s/m on a 10 s ramp 700 -> 4000 rpm).  As in model/fast.py, the step is
-# capped at STABILITY_CAP / |lambda| over the unstable eigenvalues of the Jacobian, which is
-# re-evaluated at least every STABILITY_CHUNK_S.
-STABILITY_CAP = 0.5
+# capped at STABILITY_CAP / |lambda| over the unstable eigenvalues of the Jacobian (model/stops.py),
+# which is re-evaluated at least every STABILITY_CHUNK_S.
 STABILITY_CHUNK_S = 0.5
 
 
 def stability_cap(system: PumpSystem, speed_rpm: float, y: np.ndarray, held) -> float:
-    """Largest step [s] with h |lambda| <= STABILITY_CAP over the Jacobian's unstable eigenvalues."""
+    """Largest step [s] with h |lambda| <= STABILITY_CAP over the Jacobian's unstable eigenvalues
+    (:func:`model.stops.stability_cap` on the central-difference Jacobian of the free states)."""
     from .stability import jacobian
 
-    free = [i for b in (0, 1) if not held[b] for i in (2 * b, 2 * b + 1)]
-    if not free:
+    if held[0] and held[1]:
         return np.inf
-    jac = jacobian(system, float(speed_rpm), np.asarray(y, dtype=float), held)[np.ix_(free, free)]
-    if not np.isfinite(jac).all():
-        return np.inf
-    lam = np.linalg.eigvals(jac)
-    unstable = np.abs(lam[lam.real > 0.0])
-    return float(STABILITY_CAP / unstable.max()) if len(unstable) else np.inf
+    jac = jacobian(system, float(speed_rpm), np.asarray(y, dtype=float), held)
+    return float(stops.stability_cap(jac, (bool(held[0]), bool(held[1]))))
 
 
 def output_grid(duration_s: float, output_rate_hz: float) -> np.ndarray:
@@ -292,7 +279,7 @@ def integrate(system: PumpSystem, profile: SpeedProfile, output_rate_hz: float =
         pass
     return Trajectory(time_s=grid, states=out, step_time_s=np.concatenate(step_t),
                       step_states=np.concatenate(step_y), sample_time_s=np.concatenate(smp_t),
-                      sample_states=np.concatenate(smp_y), events=events, success=status == STATUS_OK,
+                      sample_states=np.concatenate(smp_y), events=tuple(events), success=status == STATUS_OK,
                       status=status, message=message, nsteps=nsteps, nfev=nfev,
                       wall_time_s=time.perf_counter() - wall0)
 
@@ -317,10 +304,10 @@ def _at_event(system: PumpSystem, modes: _Modes, speed_rpm: float, y: np.ndarray
     for g in fired:
         if g.kind == "crack":   # the side the spool is on now (model/fast.py reads it from the state)
             modes.cracked = g.direction > 0.0
-            events.append((t, "spool cracks open" if modes.cracked else "spool closes"))
+            events.append((t, Event.of(SPOOL, CRACK_OPEN if modes.cracked else CRACK_CLOSE)))
     for body in released:
-        where = "lower" if modes.mode[body] == LOWER else "upper"
+        kind = transition_kind(modes.mode[body], FREE)
         modes.mode[body] = FREE
-        events.append((t, f"{BODY_NAMES[body]} leaves {where} stop"))
+        events.append((t, Event.of(body, kind)))
     modes.settle(speed_rpm, y, t, events, skip=released)
     return y

@@ -1,9 +1,10 @@
-"""The coupled system: state vector, algebraic operating point and the right-hand side.
+"""The coupled system: state vector, algebraic operating point, right-hand side and output frame.
 
 State ``y = [x_s, v_s, x_r, v_r]``: spool position/velocity and ring position/velocity [m, m/s].
 Given the engine speed and the two positions, every other variable follows algebraically
 (:meth:`PumpSystem.operating_point`); the control flow that leaves through the spool hole is
-taken out of the engine flow (docs/model.md, "Equations") and that small loop is solved by Newton's method.
+taken out of the engine flow (docs/model.md, "Equations") and that small loop is solved by Newton's
+method.  Every equation is evaluated by :mod:`model.kernels`, the one implementation.
 """
 from __future__ import annotations
 
@@ -12,18 +13,13 @@ from functools import lru_cache
 
 import numpy as np
 
-from . import circuit, kernels, ring, valve
-from .geometry import DisplacementTable, pump_flow
+from . import kernels
+from .geometry import DisplacementTable
 from .params import Pump
 
 __all__ = ["PumpSystem", "OperatingPoint", "SPOOL", "RING", "STATE_NAMES", "RELEASE_STROKES"]
 
-SPOOL, RING = 0, 1
-# A held body is released when its force points away from the stop by more than the spring force
-# of RELEASE_STROKES of its stroke (the margin by which the stop events fire beyond a stop): a body
-# held with exactly zero net force (no preload, no pressure yet) must stay held, not be released,
-# stopped and released again at the same instant.
-RELEASE_STROKES = 1e-12
+from .stops import RELEASE_STROKES, RING, SPOOL, release_margin  # noqa: E402  (the stop rules: model/stops.py)
 STATE_NAMES = ("spool_position_m", "spool_velocity_ms", "ring_position_m", "ring_velocity_ms")
 
 
@@ -41,6 +37,8 @@ class OperatingPoint:
     orifice_dp_pa: np.ndarray
     valve_opening_m: np.ndarray
     eccentricity_m: np.ndarray
+    valve_window_velocity_ms: np.ndarray
+    valve_window_bernoulli_ratio: np.ndarray
 
     @property
     def drive_power_w(self):
@@ -67,60 +65,25 @@ class PumpSystem:
         self.mass = np.array([pump.spool.mass, pump.ring.mass])
         self.damping = np.array([pump.spool_damping, pump.ring_damping])
         # [N] by which a held body's force must point away from its stop to release it (both solvers)
-        self.release_margin = RELEASE_STROKES * np.array([pump.spool.spring_rate, pump.ring.spring_rate]) * self.upper
+        self.release_margin = np.array([release_margin(pump.spool.spring_rate, self.upper[0]),
+                                        release_margin(pump.ring.spring_rate, self.upper[1])])
         self.constants = kernels.constants(pump, len(self.displacement.eccentricity_m))
         self.table = [float(d) for d in self.displacement.displacement_m3]  # fast scalar indexing
 
     # -- algebraic part -------------------------------------------------------------------
-    def control_flow(self, pump_flow_m3s, opening_m, *, tol=1e-15, max_iter=50):
-        """Solve Q_c = q_split(P1(Q_pump - Q_c), h) for the control flow [m3/s].
-
-        F(Q_c) = Q_c - q_split(...) is strictly increasing, with its root in [0, Q_pump]; Newton
-        with a finite-difference slope of the split and bracketing converges in a few steps
-        because the control flow is ~1.5 % of the pump flow.
-        """
-        p, c = self.pump, self.pump.circuit
-        qp = np.asarray(pump_flow_m3s, dtype=float)
-        h = np.asarray(opening_m, dtype=float)
-        if not c.control_flow_to_engine:
-            q, dp = valve.pressure_split(circuit.outlet_pressure(qp, c), h, p)
-            return q, dp
-        qc = np.zeros(np.broadcast(qp, h).shape)
-        lo, hi = np.zeros_like(qc), np.broadcast_to(qp, qc.shape).copy()
-        for _ in range(max_iter):
-            qe = qp - qc
-            p1 = circuit.outlet_pressure(qe, c)
-            q, _ = valve.pressure_split(p1, h, p)
-            dp1 = 1e-7 * np.maximum(p1, 1.0)
-            q2, _ = valve.pressure_split(p1 + dp1, h, p)
-            f = qc - q
-            lo = np.where(f < 0, qc, lo)
-            hi = np.where(f > 0, qc, hi)
-            slope = 1.0 + (q2 - q) / dp1 * circuit.outlet_pressure_slope(qe, c)
-            step = f / slope
-            new = qc - step
-            new = np.where((new <= lo) | (new >= hi), 0.5 * (lo + hi), new)
-            converged = np.all(np.abs(new - qc) <= tol * np.maximum(qp, 1e-12))
-            qc = new
-            if converged:
-                break
-        p1 = circuit.outlet_pressure(qp - qc, c)
-        return valve.pressure_split(p1, h, p)
-
     def operating_point(self, engine_speed_rpm, spool_position_m, ring_position_m) -> OperatingPoint:
-        p = self.pump
-        e = ring.eccentricity(ring_position_m, p)
-        qp = pump_flow(self.displacement(e), engine_speed_rpm, p.geometry.speed_ratio)
-        h = valve.valve_opening(spool_position_m, p.spool.overlap, p.valve.hole_diameter)
-        qc, dp_o = self.control_flow(qp, h)
-        qe = qp - qc if p.circuit.control_flow_to_engine else qp + 0.0 * qc
-        p_g = circuit.gallery_pressure(qe, p.circuit)
-        p1 = p_g + circuit.ofca_pressure_drop(qe, p.circuit)
-        return OperatingPoint(
-            engine_speed_rpm=np.asarray(engine_speed_rpm, dtype=float) + 0.0 * qp,
-            pump_flow_m3s=qp, engine_flow_m3s=qe, control_flow_m3s=qc, gallery_pressure_pa=p_g,
-            outlet_pressure_pa=p1, spring_chamber_pressure_pa=p1 - dp_o, orifice_dp_pa=dp_o,
-            valve_opening_m=h, eccentricity_m=e)
+        """The algebraic variables at speeds and positions (arrays broadcast; kernels.frame_point)."""
+        from .fast import operating_points   # numba; the compiled loop over the kernels
+
+        n, x_s, x_r = np.broadcast_arrays(np.asarray(engine_speed_rpm, dtype=float),
+                                          np.asarray(spool_position_m, dtype=float),
+                                          np.asarray(ring_position_m, dtype=float))
+        states = np.zeros((n.size, 4))
+        states[:, 0], states[:, 2] = x_s.ravel(), x_r.ravel()
+        op = operating_points(self, n.ravel(), states)
+        if n.shape == (n.size,):
+            return op
+        return OperatingPoint(**{f: getattr(op, f).reshape(n.shape)[()] for f in OperatingPoint.__dataclass_fields__})
 
     # -- forces and right-hand side (scalar kernels; see model/kernels.py) -----------------
     def static_forces(self, engine_speed_rpm, spool_position_m, ring_position_m):
@@ -152,7 +115,7 @@ def output_frame(system: PumpSystem, time_s, engine_speed_rpm, states,
     Two more columns show where the valve-window law holds: ``valve_window_velocity_ms``, the
     mean velocity Q_c / A(h) in the uncovered window [m/s], and ``valve_window_bernoulli_ratio``,
     its ratio to the Bernoulli limit sqrt(2 dP_valve / rho) (> 1 is outside any real flow; see
-    :func:`model.valve.window_velocity`).
+    :func:`model.kernels.window_velocity`).
 
     ``operating_point``: the states' operating points if the caller has them already (they carry
     the speeds: ``engine_speed_rpm`` may then be None).
@@ -180,8 +143,8 @@ def output_frame(system: PumpSystem, time_s, engine_speed_rpm, states,
         "valve_opening_pu": op.valve_opening_m / pump.valve.hole_diameter,
     }
     # the window law's validity: mean velocity Q / A and its ratio to sqrt(2 dP_valve / rho)
-    cols["valve_window_velocity_ms"], cols["valve_window_bernoulli_ratio"] = valve.window_velocity(
-        op.control_flow_m3s, op.valve_opening_m, op.spring_chamber_pressure_pa, pump)
+    cols["valve_window_velocity_ms"] = op.valve_window_velocity_ms
+    cols["valve_window_bernoulli_ratio"] = op.valve_window_bernoulli_ratio
     # one 2-D block: a frame of 20 separate columns costs ~2 ms a run to consolidate
     block = np.empty((len(states), len(cols)), order="F")   # column-major: each column contiguous
     for j, v in enumerate(cols.values()):

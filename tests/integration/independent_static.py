@@ -3,9 +3,9 @@
 Written apart from ``model/steady.py`` (nested bracketed root finds on the scalar kernels' forces):
 here the static problem is one system of three residuals in (x_s, x_r, Q_c) -- spool force
 (eq 2.6), ring force (eq 2.1) and the control flow through restrictor and window (eqs 2.11-2.13,
-2.10 and the window law) -- built from the vectorised sub-models (``model.circuit``,
-``model.valve``, the displacement table of ``model.geometry``) and solved together by MINPACK's
-hybrid method (``scipy.optimize.root``).  A part on its stop is a case of its own: the residual of
+2.10 and the window law) -- written here from the equations, not taken from ``model/kernels.py``
+(only the displacement table of ``model.geometry`` is shared), and solved together by MINPACK's
+hybrid method (``scipy.optimize.root``); the restrictor/window split is a root find of its own.  A part on its stop is a case of its own: the residual of
 its force is dropped and the sign of that force is checked afterwards.  The landmarks are closed
 forms or one-dimensional root finds on top of it (cracking: P_g(Q_pump) A_s = k_s x_s0 with no
 control flow; onset: the ring force at its stop crossing zero).
@@ -19,7 +19,6 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import brentq, root
 
-from model import circuit, valve
 from model.params import Pump
 from model.system import PumpSystem
 
@@ -44,14 +43,53 @@ class Static:
         return self.outlet_pressure * self.pump_flow
 
 
+def _poly(coefficients, q):
+    return float(np.polynomial.polynomial.polyval(q, coefficients))
+
+
+def _window_flow(pump: Pump, h: float, dp_v: float) -> float:
+    """Flow through the uncovered window at drop dp_v, written apart from model/kernels.py: the
+    segment area by the classic alpha form, eq 2.10's conductance, the orifice law, their series."""
+    if h <= 0.0 or dp_v <= 0.0:
+        return 0.0
+    r, rho = pump.valve.hole_diameter / 2, pump.oil.density_kgm3
+    h = min(h, 2 * r)
+    alpha = 2 * np.arccos((r - h) / r)
+    area = 0.5 * r * r * (alpha - np.sin(alpha))
+    chord = 2 * np.sqrt(min(h, r) * (2 * r - min(h, r)))
+    conductance = chord * (area / chord) ** 3 / (12 * pump.oil.dynamic_viscosity * pump.valve.wall_thickness)
+    a_v = rho / (2 * (pump.valve.discharge_coefficient * area) ** 2)
+    law = pump.valve.flow_law
+    if law == "poiseuille":
+        return conductance * dp_v
+    if law == "orifice":
+        return np.sqrt(dp_v / a_v)
+    return brentq(lambda q: q / conductance + a_v * q * q - dp_v, 0.0, conductance * dp_v, xtol=1e-22, rtol=1e-15)
+
+
+def _split(pump: Pump, p1: float, h: float) -> tuple[float, float]:
+    """(Q, dP_orifice): the drop over the restrictor (Q = C_d A_o sqrt(2 dP / rho)) where its flow
+    equals the window's at the rest of P1, by a root find."""
+    assert pump.orifice.cd_model == "constant", "the independent solution knows the constant-C_d restrictor only"
+    if h <= 0.0 or p1 <= 0.0:
+        return 0.0, 0.0
+    o, rho = pump.orifice, pump.oil.density_kgm3
+
+    def restrictor(dp):
+        return o.discharge_coefficient * o.area * np.sqrt(2 * max(dp, 0.0) / rho)
+
+    dp_o = brentq(lambda dp: restrictor(dp) - _window_flow(pump, h, p1 - dp), 0.0, p1, xtol=1e-12, rtol=1e-15)
+    return restrictor(dp_o), dp_o
+
+
 def _algebra(pump: Pump, d_of_e, n, x_s, x_r, q_c):
     e = pump.geometry.max_eccentricity - x_r
     q_p = float(d_of_e(e)) * pump.geometry.speed_ratio * n / 60.0
     q_e = q_p - q_c if pump.circuit.control_flow_to_engine else q_p
-    p_g = float(circuit.gallery_pressure(q_e, pump.circuit))
-    p1 = p_g + float(circuit.ofca_pressure_drop(q_e, pump.circuit))
-    h = float(valve.valve_opening(x_s, pump.spool.overlap, pump.valve.hole_diameter))
-    q_split, dp_o = (float(v) for v in valve.pressure_split(p1, h, pump))
+    p_g = max(0.0, _poly(pump.circuit.gallery_coefficients, q_e))
+    p1 = p_g + _poly(pump.circuit.ofca_coefficients, q_e)
+    h = min(max(x_s - pump.spool.overlap, 0.0), pump.valve.hole_diameter)
+    q_split, dp_o = _split(pump, p1, h)
     s, r = pump.spool, pump.ring
     f_s = p_g * s.area - s.spring_rate * (s.precompression + x_s)
     f_r = p1 * r.pilot_area - (p1 - dp_o) * r.spring_area - r.spring_rate * (r.precompression + x_r)
@@ -103,7 +141,7 @@ def cracking_speed(pump: Pump) -> float:
     (no control flow while it is shut; overlap 0), by a root find over the pump flow."""
     s = pump.spool
     target = s.spring_rate * s.precompression / s.area
-    q_e = brentq(lambda q: float(circuit.gallery_pressure(q, pump.circuit)) - target, 1e-12, 1.0, xtol=1e-18,
+    q_e = brentq(lambda q: max(0.0, _poly(pump.circuit.gallery_coefficients, q)) - target, 1e-12, 1.0, xtol=1e-18,
                  rtol=1e-15)
     d_max = float(PumpSystem(pump).displacement(pump.geometry.max_eccentricity))
     return 60.0 * q_e / (d_max * pump.geometry.speed_ratio)

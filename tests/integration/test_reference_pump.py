@@ -89,7 +89,7 @@ def test_thesis_damping_formula_oscillates(reference_pump):
     from model.stability import is_stable
 
     assert not is_stable(PumpSystem(pump), 2500.0)
-    hits = [n for _, n in result.events if "hits" in n and "stop" in n]
+    hits = [e for _, e in result.events if e.is_hit]
     assert len(hits) > 20
     # the saturated integrators hold the parts inside their strokes throughout
     ts = result.timeseries

@@ -18,7 +18,8 @@ import textwrap
 import numpy as np
 import pytest
 
-from model import fast
+from model import fast, stops
+from model.stops import Event
 from model.params import with_overrides
 from model.profiles import load_table, ramp, steps, table
 from model.simulate import Scenario, simulate
@@ -92,11 +93,16 @@ def test_stability_cap_is_half_over_the_largest_unstable_eigenvalue():
                 jac[2 * body:2 * body + 2] = 0.0  # a held body's derivatives are identically zero
         lam = np.linalg.eigvals(jac)
         unstable = [abs(x) for x in lam if x.real > 1e-9 * abs(x)]
-        expected = fast._STAB_CAP / max(unstable) if unstable else np.inf
+        expected = stops.STABILITY_CAP / max(unstable) if unstable else np.inf
+        # the same rule in both integrators: compiled (fast) and plain Python (reference)
         assert fast._stability_cap(jac, held) == pytest.approx(expected, rel=1e-6)
+        assert stops.stability_cap(jac, held) == pytest.approx(expected, rel=1e-6)
 
 
-def test_compiled_operating_points_match_vectorised(reference_system):
+def test_compiled_operating_points_match_the_python_kernels(reference_system):
+    """The compiled loop over kernels.frame_point against the same kernel as plain Python, row by row."""
+    from model import kernels
+
     rng = np.random.default_rng(5)
     n = 400
     states = np.column_stack([rng.uniform(0, 1, n) * reference_system.upper[0], np.zeros(n),
@@ -104,11 +110,12 @@ def test_compiled_operating_points_match_vectorised(reference_system):
     states[:50, 0] = 0.0  # spool shut: no control flow
     speed = rng.uniform(0.0, 4000.0, n)
     got = fast.operating_points(reference_system, speed, states)
-    want = reference_system.operating_point(speed, states[:, 0], states[:, 2])
-    for name in want.__dataclass_fields__:   # pressures: 1e-9 Pa absolute (a restrictor drop of 1e-6 Pa
-        # differs by ~1e-15 Pa between the two orders of evaluation)
+    want = np.array([kernels.frame_point(speed[i], states[i, 0], states[i, 2], reference_system.table,
+                                         reference_system.constants) for i in range(n)])
+    for j, name in enumerate(kernels.FRAME_POINT_FIELDS):
         atol = 1e-9 if name.endswith("_pa") else 1e-18
-        np.testing.assert_allclose(getattr(got, name), getattr(want, name), rtol=1e-12, atol=atol, err_msg=name)
+        np.testing.assert_allclose(getattr(got, name), want[:, j], rtol=1e-12, atol=atol, err_msg=name)
+    assert (got.control_flow_m3s[:50] == 0.0).all()
 
 
 def test_operating_points_of_unreached_states_are_nan(reference_system):
@@ -133,13 +140,15 @@ def test_trajectory_matches_reference(jumps, reference_system):
     assert err[:, [0, 2]].max() < 1e-4  # positions per stroke
 
 
-def _held_intervals(traj, body_name, end_s):
-    """(start, end) of the intervals between '<body> hits ...' and the next '<body> leaves ...'."""
+def _held_intervals(traj, body, end_s):
+    """(start, end) of the intervals between the body's hit of a stop and its next release."""
     out, start = [], None
-    for t, name in traj.events:
-        if name.startswith(body_name + " hits"):
-            start = (t, "upper" if "upper" in name else "lower")
-        elif name.startswith(body_name + " leaves") and start is not None:
+    for t, event in traj.events:
+        if event.body != body:
+            continue
+        if event.is_hit:
+            start = (t, "upper" if event.kind == stops.HIT_UPPER else "lower")
+        elif event.kind in (stops.LEAVE_LOWER, stops.LEAVE_UPPER) and start is not None:
             out.append((start[0], t, start[1]))
             start = None
     if start is not None:
@@ -151,9 +160,8 @@ def _held_intervals(traj, body_name, end_s):
 def test_held_body_sits_exactly_on_its_stop_with_zero_velocity(jumps, reference_system, body):
     """Saturated integrator: while held, x is the stop value and v is 0, exactly (not nearly)."""
     _, got = jumps
-    name = ("spool", "ring")[body]
     n_checked = 0
-    for t0, t1, which in _held_intervals(got, name, JUMPS.duration_s):
+    for t0, t1, which in _held_intervals(got, body, JUMPS.duration_s):
         stop = reference_system.upper[body] if which == "upper" else reference_system.lower[body]
         for t, y in ((got.time_s, got.states), (got.step_time_s, got.step_states)):
             inside = (t > t0) & (t < t1)
@@ -175,14 +183,14 @@ def test_release_happens_where_the_static_force_reverses(jumps, reference_system
     """At every 'leaves ... stop' event the held body's static force is zero (to the root's precision)."""
     _, got = jumps
     k = 0
-    for t, name in got.events:
-        if " leaves " not in name or t in (1.0, 3.0):  # at a speed jump the force jumps through zero
-            continue
-        body = 0 if name.startswith("spool") else 1
+    for t, event in got.events:
+        if event.kind not in (stops.LEAVE_LOWER, stops.LEAVE_UPPER) or t in (1.0, 3.0):
+            continue  # at a speed jump the force jumps through zero
+        body = event.body
         i = np.flatnonzero(got.step_time_s == t)[0]
         y = got.step_states[i]
         force = reference_system.static_forces(JUMPS.speed(t), y[0], y[2])[body]
-        sign = 1.0 if "lower" in name else -1.0
+        sign = 1.0 if event.kind == stops.LEAVE_LOWER else -1.0
         assert sign * force >= -1e-9 and abs(force) < 1e-6  # [N]; preloads are ~30-70 N
         k += 1
     assert k >= 4
@@ -231,7 +239,7 @@ def test_thesis_damping_develops_its_limit_cycle_even_at_loose_tolerance(referen
                       options=SolverOptions(rtol=rtol, atol_pu=1e-6))
     assert result.metrics["oscillating"] is True
     assert result.metrics["ripple_pa"] > 0.2 * reference_pump.per_unit.pressure
-    assert sum(" hits " in name for _, name in result.events) > 100
+    assert sum(e.is_hit for _, e in result.events) > 100
 
 
 # -- status, options, determinism, cache --------------------------------------------------------------
@@ -304,10 +312,10 @@ def test_overlap_crack_events_are_located_on_the_overlap(reference_pump):
     traj = fast.integrate_fast(system, JUMPS, 100.0)
     assert traj.status == STATUS_OK
     names = [n for _, n in traj.events]
-    assert names.count("spool cracks open") == 2 and names.count("spool closes") == 1
+    assert names.count(Event.SPOOL_CRACKS_OPEN) == 2 and names.count(Event.SPOOL_CLOSES) == 1
     for t, name in traj.events:
-        if name in ("spool cracks open", "spool closes"):
+        if name in (Event.SPOOL_CRACKS_OPEN, Event.SPOOL_CLOSES):
             i = np.flatnonzero(traj.step_time_s == t)[0]
             x_s, v_s = traj.step_states[i, :2]
             assert abs(x_s - 2e-4) < 1e-9 * system.upper[0]
-            assert (v_s > 0) == (name == "spool cracks open")
+            assert (v_s > 0) == (name == Event.SPOOL_CRACKS_OPEN)

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from model.geometry import (DisplacementTable, chamber_area, displacement_closed_form, displacement_integrated,
-                            pump_flow, ring_distance, ring_distance_cosine_law)
+                            ring_distance, ring_distance_cosine_law)
 
 
 def test_rho_matches_thesis_eq_2_2_cosine_form(reference_pump):
@@ -48,7 +48,7 @@ def test_displacement_zero_when_concentric_and_table_interpolates(reference_pump
 
 def test_pump_flow_at_1800_rpm_gives_3_bar_gallery(reference_pump):
     """A landmark of the model-1.1.0 reference set: at full eccentricity and 1800 rpm the gallery sees ~3.0 bar."""
-    from model.circuit import gallery_pressure
+    from numpy.polynomial import polynomial
     g = reference_pump.geometry
-    q = pump_flow(displacement_integrated(g.max_eccentricity, g), 1800.0)
-    assert gallery_pressure(q, reference_pump.circuit) == pytest.approx(3.0e5, rel=5e-3)
+    q = displacement_integrated(g.max_eccentricity, g) * g.speed_ratio * 1800.0 / 60.0
+    assert polynomial.polyval(q, reference_pump.circuit.gallery_coefficients) == pytest.approx(3.0e5, rel=5e-3)

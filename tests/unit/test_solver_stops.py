@@ -13,6 +13,7 @@ from scipy.optimize import brentq
 
 from model.profiles import ramp
 from model.solver import SolverOptions, integrate
+from model.stops import RING, Event
 
 F0, F1, W, M = 2.0, 1.0, 2 * np.pi, 1.0
 T1 = np.arcsin(F1 / F0) / W
@@ -65,10 +66,10 @@ def trajectory():
 
 
 def test_event_times_match_closed_form(trajectory):
-    ring = [(t, name) for t, name in trajectory.events if name.startswith("ring")]
-    names = [n for _, n in ring]
-    assert names[:4] == ["ring hits lower stop", "ring leaves lower stop", "ring hits lower stop",
-                         "ring leaves lower stop"]
+    ring = [(t, e) for t, e in trajectory.events if e.body == RING]
+    names = [e for _, e in ring]
+    assert names[:4] == [Event.RING_HITS_LOWER_STOP, Event.RING_LEAVES_LOWER_STOP, Event.RING_HITS_LOWER_STOP,
+                         Event.RING_LEAVES_LOWER_STOP]
     assert ring[1][0] == pytest.approx(T1, abs=1e-9)
     assert ring[2][0] == pytest.approx(T2, abs=1e-7)
     assert ring[3][0] == pytest.approx(T3, abs=1e-9)

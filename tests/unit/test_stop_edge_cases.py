@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from model.stops import RING, Event
 from model import fast as fast_module
 from model.params import load_pump, with_overrides
 from model.profiles import ramp, steady, steps, table
@@ -42,18 +43,18 @@ def test_overlap_both_solvers_end_ok_with_the_same_events(reference_pump, which)
     assert ref.status == "ok" and fast.status == "ok", (ref.message, fast.message)
     assert [n for _, n in ref.events] == [n for _, n in fast.events]
     names = [n for _, n in ref.events]
-    assert names.count("spool cracks open") >= 1
+    assert names.count(Event.SPOOL_CRACKS_OPEN) >= 1
     if which == "fixture":       # it cracks at ~1800 rpm: twice open, once closed on the jumps
-        assert names.count("spool cracks open") == 2 and names.count("spool closes") == 1
+        assert names.count(Event.SPOOL_CRACKS_OPEN) == 2 and names.count(Event.SPOOL_CLOSES) == 1
     for (t_ref, name), (t_fast, _) in zip(ref.events, fast.events):
         assert t_ref == pytest.approx(t_fast, abs=1e-4), name
     system = PumpSystem(pump)
     traj = fast_module.integrate_fast(system, JUMPS, 100.0)
     for t, name in traj.events:
-        if name in ("spool cracks open", "spool closes"):
+        if name in (Event.SPOOL_CRACKS_OPEN, Event.SPOOL_CLOSES):
             i = np.flatnonzero(traj.step_time_s == t)[0]
             assert abs(traj.step_states[i, 0] - 2e-4) < 1e-9 * system.upper[0]
-            assert (traj.step_states[i, 1] > 0) == (name == "spool cracks open")
+            assert (traj.step_states[i, 1] > 0) == (name == Event.SPOOL_CRACKS_OPEN)
 
 
 @pytest.mark.parametrize("solver", SOLVERS)
@@ -67,9 +68,9 @@ def test_ring_without_preload_is_held_until_the_spool_cracks(reference_pump, sol
     tiny = simulate(with_overrides(reference_pump, {"ring.precompression": 1e-9}), Scenario(SENSITIVITY_RAMP),
                     solver=solver)
     assert zero.status == "ok", zero.message
-    ring = [(t, n) for t, n in zero.events if n.startswith("ring")]
-    assert ring[0] == (0.0, "ring hits lower stop") and ring[1][1] == "ring leaves lower stop"
-    crack_t = next(t for t, n in zero.events if n == "spool leaves lower stop")
+    ring = [(t, n) for t, n in zero.events if n.body == RING]
+    assert ring[0] == (0.0, Event.RING_HITS_LOWER_STOP) and ring[1][1] == Event.RING_LEAVES_LOWER_STOP
+    crack_t = next(t for t, n in zero.events if n == Event.SPOOL_LEAVES_LOWER_STOP)
     assert crack_t < ring[1][0] < crack_t + 0.1
     for col in ("gallery_pressure_pu", "eccentricity_pu", "valve_opening_pu"):
         assert np.abs(zero.timeseries[col] - tiny.timeseries[col]).max() < 1e-4, col
@@ -192,8 +193,8 @@ def test_fast_solver_restarts_after_a_stop_hit_with_the_step_taken_up_to_it():
     assert fast.status == "ok", fast.message
     # rtol 1e-4 against 1e-6: fewer steps than the reference (~100 against ~340; 1.9 M before)
     assert fast.steps < ref.steps
-    assert [n for _, n in fast.events] == [n for _, n in ref.events] == ["ring hits lower stop",
-                                                                         "spool hits lower stop"]
+    assert [n for _, n in fast.events] == [n for _, n in ref.events] == [Event.RING_HITS_LOWER_STOP,
+                                                                         Event.SPOOL_HITS_LOWER_STOP]
     assert fast.events[1][0] == pytest.approx(ref.events[1][0], abs=1e-3)
     for col in ("gallery_pressure_pu", "eccentricity_pu", "valve_opening_pu"):
         assert np.abs(fast.timeseries[col] - ref.timeseries[col]).max() <= 0.005, col

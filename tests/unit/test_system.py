@@ -1,9 +1,11 @@
-"""Scalar kernels vs the vectorised sub-models, and conservation in the operating point."""
+"""The compiled array evaluation of the kernels, and conservation in the operating point."""
+import math
+
 import numpy as np
 import pytest
+from numpy.polynomial import polynomial
 
-from model import kernels, valve
-from model.circuit import gallery_pressure, ofca_pressure_drop
+from model import kernels
 from model.params import with_overrides
 from model.system import PumpSystem, output_frame
 
@@ -17,20 +19,21 @@ def _states(system, n=200):
     return speed, np.clip(xs, 0, None), xr
 
 
-@pytest.mark.parametrize("variant", [{}, {"valve.flow_law": "orifice"}, {"valve.flow_law": "combined"},
+@pytest.mark.parametrize("variant", [{}, {"valve.flow_law": "orifice"}, {"valve.flow_law": "poiseuille"},
                                      {"orifice.cd_model": "wuest", "oil.kinematic_viscosity": 2e-4},
                                      {"circuit.control_flow_to_engine": False}])
-def test_scalar_kernels_equal_vectorised_submodels(reference_pump, variant):
+def test_compiled_frame_equals_the_python_kernels(reference_pump, variant):
+    """The arrays (numba compilation of kernels.frame_point in a loop) equal the same kernel run as
+    plain Python point by point: the compilation does not change the equations."""
     system = PumpSystem(with_overrides(reference_pump, variant))
     speed, xs, xr = _states(system)
     op = system.operating_point(speed, xs, xr)
     for i in range(len(speed)):
-        qp, qc, qe, pg, p1, dpo, h, e = kernels.operating_point(speed[i], xs[i], xr[i], system.table,
-                                                                system.constants)
-        assert qp == pytest.approx(op.pump_flow_m3s[i], rel=1e-12, abs=1e-18)
-        assert qc == pytest.approx(op.control_flow_m3s[i], rel=1e-9, abs=1e-18)
-        assert pg == pytest.approx(op.gallery_pressure_pa[i], rel=1e-10, abs=1e-6)
-        assert dpo == pytest.approx(op.orifice_dp_pa[i], rel=1e-9, abs=1e-6)
+        want = kernels.frame_point(speed[i], xs[i], xr[i], system.table, system.constants)
+        for name, w in zip(kernels.FRAME_POINT_FIELDS, want):
+            got = float(getattr(op, name)[i])
+            assert got == pytest.approx(w, rel=1e-12, abs=1e-9 if name.endswith("_pa") else 1e-18) or (
+                math.isnan(got) and math.isnan(w)), name
 
 
 @pytest.mark.parametrize("law", ["poiseuille", "orifice", "combined"])
@@ -45,15 +48,23 @@ def test_operating_point_conserves_flow_and_pressure(reference_pump, law):
     speed, xs, xr = _states(system, 300)
     frame = output_frame(system, None, speed, np.column_stack([xs, 0 * xs, xr, 0 * xr]))
     np.testing.assert_allclose(frame.pump_flow_m3s, frame.engine_flow_m3s + frame.control_flow_m3s, rtol=1e-13)
-    np.testing.assert_allclose(frame.gallery_pressure_pa, gallery_pressure(frame.engine_flow_m3s, pump.circuit))
+    q_e = frame.engine_flow_m3s.to_numpy()
+    np.testing.assert_allclose(frame.gallery_pressure_pa,
+                               np.maximum(0.0, polynomial.polyval(q_e, pump.circuit.gallery_coefficients)), rtol=1e-12)
     np.testing.assert_allclose(frame.outlet_pressure_pa,
-                               frame.gallery_pressure_pa + ofca_pressure_drop(frame.engine_flow_m3s, pump.circuit))
-    q_restrictor = valve.restrictor_flow(frame.orifice_dp_pa, pump.orifice.discharge_coefficient, pump)
+                               frame.gallery_pressure_pa + polynomial.polyval(q_e, pump.circuit.ofca_coefficients),
+                               rtol=1e-12)
+    q_restrictor = (pump.orifice.discharge_coefficient * pump.orifice.area
+                    * np.sqrt(2 * frame.orifice_dp_pa / pump.oil.density_kgm3))
     np.testing.assert_allclose(q_restrictor, frame.control_flow_m3s, rtol=1e-9, atol=1e-15)
     q = frame.control_flow_m3s.to_numpy()
     flowing = q > 0
-    k = valve.valve_conductance(frame.valve_opening_m, pump)[flowing]
-    area = valve.segment_area(frame.valve_opening_m, 0.5 * pump.valve.hole_diameter)[flowing]
+    r = 0.5 * pump.valve.hole_diameter
+    h = np.minimum(frame.valve_opening_m.to_numpy()[flowing], 2 * r)
+    alpha = 2 * np.arccos((r - h) / r)
+    area = 0.5 * r * r * (alpha - np.sin(alpha))
+    chord = 2 * np.sqrt(np.minimum(h, r) * (2 * r - np.minimum(h, r)))
+    k = chord * (area / chord) ** 3 / (12 * pump.oil.dynamic_viscosity * pump.valve.wall_thickness)
     laminar = q[flowing] / k
     turbulent = pump.oil.density * q[flowing] ** 2 / (2 * (pump.valve.discharge_coefficient * area) ** 2)
     p2 = {"poiseuille": laminar, "orifice": turbulent, "combined": laminar + turbulent}[law]
@@ -73,7 +84,7 @@ def test_split_slope_is_the_derivative_of_the_split(reference_pump, law):
     """The closed-form dQ/dP1 of the control-flow Newton iteration against a central difference."""
     k = PumpSystem(with_overrides(reference_pump, {"valve.flow_law": law})).constants
     for h in (2e-5, 4e-4, 1.2e-3):
-        area, kv = kernels._window(h, k)
+        area, kv = kernels.window(h, k)
         for p1 in (2e4, 3e5, 8e5):
             q, _, dq = kernels._split_flow(p1, area, kv, k.cd_o, k)
             assert q == kernels._split_window(p1, area, kv, k)[0]          # the same flow, term for term
@@ -90,7 +101,7 @@ def test_control_flow_guess_solves_the_quadratic_case(reference_pump, law):
     k = system.constants
     for qp in (2e-4, 6e-4, 1.2e-3):
         for h in (5e-5, 6e-4, 1.4e-3):
-            area, kv = kernels._window(h, k)
+            area, kv = kernels.window(h, k)
             guess = kernels._control_flow_guess(qp, area, kv, k)
             qc = kernels.control_flow(qp, h, k)[0]
             assert 0.0 < qc < qp
@@ -102,7 +113,7 @@ def test_control_flow_guess_falls_back_where_it_does_not_apply(reference_pump):
     for variant in ({"valve.flow_law": "orifice"}, {"orifice.cd_model": "wuest"}):
         system = PumpSystem(with_overrides(reference_pump, variant))
         k = system.constants
-        area, kv = kernels._window(6e-4, k)
+        area, kv = kernels.window(6e-4, k)
         assert kernels._control_flow_guess(6e-4, area, kv, k) == 0.0
         qc, dpo, qe, pg, p1 = kernels.control_flow(6e-4, 6e-4, k)
         assert qc == pytest.approx(kernels.split(p1, 6e-4, k)[0], rel=1e-12)

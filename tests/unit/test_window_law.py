@@ -15,7 +15,6 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from model import valve
 from model.params import get_value, load_pump, with_overrides
 from model.profiles import ramp
 from model.simulate import OUTPUT_UNITS, Scenario, simulate
@@ -125,9 +124,15 @@ def test_both_solvers_output_the_columns_and_the_metric(reference_pump, solver, 
     assert ratio.max() <= _ratio_bound(reference_pump) + 1e-12 and ratio.max() > 0.5
     assert result.metrics["max_window_bernoulli_ratio"] >= ratio.max() - 1e-12
     assert result.metrics["max_window_bernoulli_ratio"] <= _ratio_bound(reference_pump) + 1e-12
-    np.testing.assert_allclose(ts.valve_window_velocity_ms,
-                               valve.window_velocity(ts.control_flow_m3s, ts.valve_opening_m,
-                                                     ts.spring_chamber_pressure_pa, reference_pump)[0], rtol=1e-12)
+    # v = Q / A(h), A by the classic segment formula (eqs 2.7-2.8) written here
+    r = 0.5 * reference_pump.valve.hole_diameter
+    flowing = ts.control_flow_m3s.to_numpy() > 0
+    h = np.minimum(ts.valve_opening_m.to_numpy()[flowing], 2 * r)
+    alpha = 2 * np.arccos((r - h) / r)
+    area = 0.5 * r * r * (alpha - np.sin(alpha))
+    assert flowing.sum() > 10 and (ts.valve_window_velocity_ms[~flowing] == 0).all()
+    np.testing.assert_allclose(ts.valve_window_velocity_ms[flowing], ts.control_flow_m3s[flowing] / area,
+                               rtol=1e-9)
     from pipeline import store
 
     path = tmp_path / "ts.parquet"
