@@ -358,32 +358,11 @@ def view(
     """Open the study's Rerun recording (or one run's) in the viewer."""
     layout = _layout(folder)
     from . import recording  # imported here: rerun is slow to import and only this command needs it
-    if run_id is None:
-        path = layout.study_rrd
-        if not path.is_file():
-            raise _fail(f"{path}: no study recording; run the study without --no-rrd")
-    else:
-        path = _run_recording(layout, run_id, recording)
+    try:
+        path = recording.recording_to_view(layout, run_id)
+    except recording.NoRecordingError as err:
+        raise _fail(str(err)) from None
     typer.echo(recording.open_viewer(path))
-
-
-def _run_recording(layout: store.StudyLayout, run_id: str, recording) -> Path:
-    """The run's .rrd, written now from its stored time series when it is missing."""
-    table = store.read_table(layout.runs_parquet)
-    matches = table[table["run_id"].str.startswith(run_id)]
-    if len(matches) != 1:
-        found = "no run" if matches.empty else f"{len(matches)} runs"
-        raise _fail(f"--run {run_id!r}: {found} in {layout.runs_parquet} match; allowed: one of "
-                    + ", ".join(table["run_id"].head(5)) + (" ..." if len(table) > 5 else ""))
-    row = matches.iloc[0]
-    path = layout.run_rrd_path(row["run_id"])
-    if not path.is_file():
-        series = layout.timeseries_path(row["run_id"])
-        if not series.is_file():
-            raise _fail(f"run {row['run_id']} has no time series (status {row['status']}: {row['message']})")
-        recording.write_run_recording(path, run_id=row["run_id"], label=row["label"],
-                                      timeseries=store.read_table(series))
-    return path
 
 
 @app.command()

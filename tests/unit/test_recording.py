@@ -1,4 +1,4 @@
-"""Tests of pipeline/recording.py: files are read back with ``rerun.chunk.RrdReader``.
+"""Tests of pipeline/recording/: files are read back with ``rerun.chunk.RrdReader``.
 
 Expected values come from the DataFrame that was written (an independent copy of the data),
 converted with the display-unit factors stated in the spec (1 bar = 1e5 Pa,
@@ -22,6 +22,7 @@ import rerun as rr
 from rerun.chunk import RrdReader
 
 from pipeline import recording as rec
+from pipeline.recording import viewer
 from pipeline.recording import (
     read_series,
     PANELS,
@@ -382,7 +383,7 @@ def test_open_viewer_without_display_returns_command(tmp_path, monkeypatch):
     path = write_run_recording(tmp_path / "r.rrd", run_id="r", label="base", timeseries=synthetic_timeseries("r"))
     monkeypatch.delenv("DISPLAY", raising=False)
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
-    monkeypatch.setattr(rec.subprocess, "Popen", lambda *a, **k: pytest.fail("must not start a viewer"))
+    monkeypatch.setattr(viewer.subprocess, "Popen", lambda *a, **k: pytest.fail("must not start a viewer"))
     command = viewer_command(path)
     assert command[-1] == str(path) and Path(command[0]).name in {"rerun", Path(sys.executable).name}
     message = open_viewer(path)
@@ -393,14 +394,14 @@ class _Running:
     """A stand-in viewer process that is still running when open_viewer stops waiting."""
 
     def wait(self, timeout=None):
-        raise rec.subprocess.TimeoutExpired("rerun", timeout)
+        raise viewer.subprocess.TimeoutExpired("rerun", timeout)
 
 
 def test_open_viewer_with_display_starts_detached(tmp_path, monkeypatch):
     path = write_run_recording(tmp_path / "r.rrd", run_id="r", label="base", timeseries=synthetic_timeseries("r"))
     started = []
     monkeypatch.setenv("DISPLAY", ":99")
-    monkeypatch.setattr(rec.subprocess, "Popen", lambda cmd, **kw: started.append((cmd, kw)) or _Running())
+    monkeypatch.setattr(viewer.subprocess, "Popen", lambda cmd, **kw: started.append((cmd, kw)) or _Running())
     assert open_viewer(path).startswith("Opened")
     ((cmd, kw),) = started
     assert cmd == viewer_command(path) and kw["start_new_session"] is True
@@ -412,7 +413,7 @@ def test_a_viewer_that_exits_at_once_is_not_reported_as_opened(tmp_path, monkeyp
     """The 'viewer' is a Python child that prints an error and exits 3 (it ends itself)."""
     path = write_run_recording(tmp_path / "r.rrd", run_id="r", label="base", timeseries=synthetic_timeseries("r"))
     monkeypatch.setenv("DISPLAY", ":99")
-    monkeypatch.setattr(rec, "viewer_command", lambda p: [sys.executable, "-c",
+    monkeypatch.setattr(viewer, "viewer_command", lambda p: [sys.executable, "-c",
                                                           "import sys; sys.exit('no GPU adapter found')", str(p)])
     with pytest.raises(rec.ViewerError, match=r"exited at once with code 1 \(no GPU adapter found\)"):
         open_viewer(path, wait_s=30)
@@ -457,7 +458,7 @@ def test_recordings_are_written_by_the_one_atomic_writer(tmp_path):
         raise RuntimeError("killed")
 
     with pytest.raises(RuntimeError):
-        recording._write_atomically(target, application_id="t", recording_id="r", blueprint=rrb.Blueprint(), log=log)
+        recording.writing._write_atomically(target, application_id="t", recording_id="r", blueprint=rrb.Blueprint(), log=log)
     assert len(seen) == 1 and store._TMP_MARK in seen[0] and seen[0].startswith(".run.rrd")
     assert not list(layout.recordings_dir.iterdir())
     (layout.recordings_dir / seen[0]).write_bytes(b"left by a killed process")

@@ -1,4 +1,5 @@
-"""Rerun ``.rrd`` recordings of simulated runs, with an embedded default blueprint.
+"""Writing recordings: run and study ``.rrd`` files, their properties and markdown tables, and
+the atomic save with the embedded default blueprint (layout: :mod:`pipeline.recording.layout`).
 
 Two kinds of file share one layout:
 
@@ -6,19 +7,12 @@ Two kinds of file share one layout:
 * a **study recording** holds many runs overlaid, streamed one run at a time so memory stays
   flat however many runs the study has.
 
-Entities are signal-first, ``/<signal>/<run>``, so that a view with ``origin="/<signal>"``
-overlays every run of that signal. Values are logged in display units (bar, L/min, pu, rpm, W),
-converted once here from the SI columns of the time series (docs/model.md, "Outputs and metrics"). The time line
-``sim_time`` is the simulated time as integer-nanosecond durations.
-
 Rerun is a view of the data, never its only copy: everything logged here is also in Parquet.
 
 Notes
 -----
 rerun-sdk 0.41 quirks this module works around:
 
-* ``rr.TimeColumn(duration=ndarray)`` treats *any* numeric array as seconds (it multiplies by
-  1e9, integers included), so integer nanoseconds must be passed as ``timedelta64[ns]``.
 * A ``RecordingStream`` writes the ``.rrd`` footer only on ``disconnect()``, and a dropped stream
   is kept alive by the SDK until ``rerun.bindings.flush_and_cleanup_orphaned_recordings()`` runs.
 * ``RecordingStream.save(path, default_blueprint=...)`` leaks its internal blueprint stream
@@ -27,14 +21,7 @@ rerun-sdk 0.41 quirks this module works around:
 
 from __future__ import annotations
 
-import hashlib
 import math
-import os
-import re
-import shlex
-import shutil
-import subprocess
-import sys
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -45,94 +32,37 @@ import pandas as pd
 import rerun as rr
 import rerun.blueprint as rrb
 
+from .layout import (
+    _DEFAULT_LINE_WIDTH,
+    _SERIES_STYLE,
+    APPLICATION_ID,
+    LEGEND_MAX_RUNS,
+    SIGNALS,
+    SPEED_TIMELINE,
+    TEXT_ENTITY,
+    TIMELINE,
+    build_blueprint,
+    check_timeseries,
+    colour_rgb,
+    decimation_indices,
+    display_unit,
+    display_values,
+    entity_part,
+    time_ns,
+    timeline_of,
+)
+
 __all__ = [
-    "APPLICATION_ID",
-    "PANELS",
-    "SIGNALS",
-    "TIMELINE",
-    "SPEED_TIMELINE",
+    "TABLE_MAX_ROWS",
     "RecordingSummary",
-    "RrdVerificationError",
     "RunSeries",
-    "Signal",
-    "entity_part",
-    "level_colour_key",
-    "open_viewer",
-    "verify_rrd",
-    "viewer_command",
+    "markdown_table",
+    "properties_table",
     "write_run_recording",
     "write_study_recording",
 ]
 
-APPLICATION_ID = "vdop-doe"
-TIMELINE = "sim_time"
-# engine speed [rpm] as an integer sequence timeline, beside sim_time, for runs whose speed never
-# falls (ramps): the viewer then plots every signal against speed with one click on the timeline
-SPEED_TIMELINE = "engine_speed_rpm"
-TEXT_ENTITY = "/summary"
-LEGEND_MAX_RUNS = 12
 TABLE_MAX_ROWS = 500
-VERIFY_TIMEOUT_S = 600
-
-# SI column suffix -> (display unit, display value per SI value). Longest suffix wins.
-DISPLAY_UNITS: dict[str, tuple[str, float]] = {
-    "_m3s": ("L/min", 6.0e4),
-    "_rpm": ("rpm", 1.0),
-    "_pa": ("bar", 1.0e-5),
-    "_pu": ("pu", 1.0),
-    "_w": ("W", 1.0),
-    "_s": ("s", 1.0),
-    "_m": ("mm", 1.0e3),
-}
-
-
-@dataclass(frozen=True)
-class Signal:
-    """One logged signal: top-level entity name and the SI column it comes from."""
-
-    entity: str
-    column: str
-
-
-SIGNALS: tuple[Signal, ...] = (
-    Signal("gallery_pressure", "gallery_pressure_pa"),
-    Signal("outlet_pressure", "outlet_pressure_pa"),
-    Signal("spring_chamber_pressure", "spring_chamber_pressure_pa"),
-    Signal("spool_opening", "valve_opening_pu"),
-    Signal("eccentricity", "eccentricity_pu"),
-    Signal("pump_flow", "pump_flow_m3s"),
-    Signal("engine_flow", "engine_flow_m3s"),
-    Signal("control_flow", "control_flow_m3s"),
-    Signal("speed", "engine_speed_rpm"),
-    Signal("drive_power", "drive_power_w"),
-)
-
-# Series in views that overlay several signals get a suffix and a line width to tell them apart.
-_SERIES_STYLE: dict[str, tuple[str, float]] = {
-    "pump_flow": (" pump", 2.0),
-    "engine_flow": (" engine", 1.0),
-    "control_flow": (" control", 0.5),
-}
-_DEFAULT_LINE_WIDTH = 1.5
-
-
-@dataclass(frozen=True)
-class Panel:
-    """One time-series view of the default blueprint."""
-
-    title: str
-    entities: tuple[str, ...]
-    y_range: tuple[float, float] | None = None
-    legend_corner: str = "LeftTop"  # where a sweep's curves usually leave room
-
-
-PANELS: tuple[Panel, ...] = (
-    Panel("Gallery pressure [bar]", ("gallery_pressure",), legend_corner="RightBottom"),
-    Panel("Valve opening [pu]", ("spool_opening",), (-0.02, 1.05)),
-    Panel("Eccentricity [pu]", ("eccentricity",), (-0.02, 1.05), legend_corner="LeftBottom"),
-    Panel("Flows [L/min]", ("pump_flow", "engine_flow", "control_flow")),
-    Panel("Engine speed [rpm]", ("speed",)),
-)
 
 
 @dataclass(frozen=True, eq=False)
@@ -184,119 +114,6 @@ class RecordingSummary:
     runs_skipped: int
     decimated: bool
     note: str
-
-
-class RrdVerificationError(RuntimeError):
-    """``rerun rrd verify`` rejected a file; the message carries the CLI's output."""
-
-
-# --------------------------------------------------------------------------------------------
-# Pure helpers
-# --------------------------------------------------------------------------------------------
-
-
-def display_unit(column: str) -> tuple[str, str, float]:
-    """Split an SI column name into display name, display unit and scale.
-
-    Parameters
-    ----------
-    column : str
-        Column name with a unit suffix, e.g. ``"gallery_pressure_pa"``.
-
-    Returns
-    -------
-    tuple of (str, str, float)
-        ``(name, unit, scale)`` with display value = scale * SI value, e.g.
-        ``("gallery_pressure", "bar", 1e-5)``; ``(column, "", 1.0)`` without a known suffix.
-    """
-    for suffix in sorted(DISPLAY_UNITS, key=len, reverse=True):
-        if column.endswith(suffix) and len(column) > len(suffix):
-            unit, scale = DISPLAY_UNITS[suffix]
-            return column[: -len(suffix)], unit, scale
-    return column, "", 1.0
-
-
-def display_values(timeseries: pd.DataFrame, column: str) -> np.ndarray:
-    """Values of an SI column in display units [bar, L/min, pu, rpm, W] as float64."""
-    _, _, scale = display_unit(column)
-    return timeseries[column].to_numpy(dtype=np.float64) * scale
-
-
-def time_ns(time_s: np.ndarray) -> np.ndarray:
-    """Simulated time [s] as integer nanoseconds, typed ``timedelta64[ns]`` for ``rr.TimeColumn``.
-
-    Rounded to the nearest nanosecond (``0.3 * 1e9`` is 299999999.99999994 in floating point).
-    """
-    return np.rint(np.asarray(time_s, dtype=np.float64) * 1e9).astype(np.int64).astype("timedelta64[ns]")
-
-
-def entity_part(run_id: str) -> str:
-    """A run id made safe as one entity path part.
-
-    Characters outside ``[A-Za-z0-9_-]`` become ``_``; if anything changed, an 8-digit hash of
-    the original id is appended so two different ids never share a path.
-
-    Parameters
-    ----------
-    run_id : str
-        The run id.
-
-    Returns
-    -------
-    str
-        The entity path part, e.g. ``"a1b2c3"`` or ``"base_run_3f2a9c1d"``.
-    """
-    safe = re.sub(r"[^A-Za-z0-9_-]", "_", str(run_id))
-    if safe != run_id or not safe:
-        safe = f"{safe}_{hashlib.sha1(str(run_id).encode()).hexdigest()[:8]}".lstrip("_")
-    return safe
-
-
-def level_colour_key(level_index: int, n_levels: int) -> float:
-    """Colour-map position in [0, 1] of factor level ``level_index`` out of ``n_levels``."""
-    return 0.5 if n_levels <= 1 else level_index / (n_levels - 1)
-
-
-# Viridis at 9 evenly spaced stops (matplotlib's table), interpolated linearly.
-_VIRIDIS = np.array(
-    [
-        [68, 1, 84], [71, 44, 122], [59, 81, 139], [44, 113, 142], [33, 144, 141],
-        [39, 173, 129], [92, 200, 99], [170, 220, 50], [253, 231, 37],
-    ],
-    dtype=np.float64,
-)
-
-
-def colour_rgb(colour_key: float) -> tuple[int, int, int]:
-    """RGB of a colour-map position in [0, 1] (viridis; NaN and out-of-range are clipped)."""
-    key = 0.5 if not math.isfinite(colour_key) else min(max(float(colour_key), 0.0), 1.0)
-    stops = np.linspace(0.0, 1.0, len(_VIRIDIS))
-    return tuple(int(round(np.interp(key, stops, _VIRIDIS[:, c]))) for c in range(3))
-
-
-def decimation_indices(n_samples: int, max_samples: int | None) -> np.ndarray:
-    """Indices of at most ``max_samples`` evenly spaced samples, first and last included.
-
-    Plain sub-sampling keeps exact sample values; it may alias oscillations faster than the
-    new spacing, which is acceptable for an overview (the full series stays in Parquet).
-    """
-    if max_samples is None or n_samples <= max_samples:
-        return np.arange(n_samples)
-    if max_samples < 2:
-        raise ValueError(f"decimate_to must be >= 2, got {max_samples}")
-    return np.unique(np.rint(np.linspace(0, n_samples - 1, max_samples)).astype(np.int64))
-
-
-def recorded_columns() -> list[str]:
-    """The time-series columns a recording reads: ``time_s`` and one per signal."""
-    return ["time_s", *dict.fromkeys(s.column for s in SIGNALS)]
-
-
-def check_timeseries(timeseries: pd.DataFrame, run_id: str) -> None:
-    """Raise ``ValueError`` naming the run and the missing columns if any are absent."""
-    missing = [c for c in recorded_columns() if c not in timeseries.columns]
-    if missing:
-        raise ValueError(f"time series of run {run_id!r} lacks columns {missing}")
 
 
 def _format_cell(value: object) -> str:
@@ -360,49 +177,6 @@ def properties_table(properties: Mapping[str, object]) -> pd.DataFrame:
     return pd.DataFrame(rows, columns=["name", "value"], dtype=object)
 
 
-def build_blueprint(*, text_title: str, show_legend: bool, timeline: str = TIMELINE) -> rrb.Blueprint:
-    """The default blueprint: one time-series view per :data:`PANELS` entry plus a text panel.
-
-    Every view shows the full simulated time range and shares the time axis with the others.
-
-    Parameters
-    ----------
-    text_title : str
-        Title of the text panel (``"Runs"`` for a study, the run label for one run).
-    show_legend : bool
-        Show the plot legends (too crowded beyond about a dozen runs).
-    timeline : str
-        The time line the views follow: :data:`TIMELINE`, or :data:`SPEED_TIMELINE` for steady studies.
-
-    Returns
-    -------
-    rerun.blueprint.Blueprint
-    """
-    full_range = rrb.VisibleTimeRange(
-        timeline, start=rrb.TimeRangeBoundary.infinite(), end=rrb.TimeRangeBoundary.infinite()
-    )
-    views = [
-        rrb.TimeSeriesView(
-            origin=f"/{panel.entities[0]}" if len(panel.entities) == 1 else "/",
-            contents=[f"/{e}/**" for e in panel.entities],
-            name=panel.title,
-            time_ranges=full_range,
-            axis_x=rrb.TimeAxis(link=rrb.components.LinkAxis.LinkToGlobal),
-            axis_y=rrb.ScalarAxis(range=panel.y_range) if panel.y_range else None,
-            plot_legend=rrb.PlotLegend(panel.legend_corner, visible=show_legend),
-        )
-        for panel in PANELS
-    ]
-    views.append(rrb.TextDocumentView(origin=TEXT_ENTITY, name=text_title))
-    return rrb.Blueprint(
-        rrb.Grid(*views, grid_columns=2),
-        rrb.BlueprintPanel(state="collapsed"),
-        rrb.SelectionPanel(state="collapsed"),
-        rrb.TimePanel(state="collapsed", timeline=timeline, play_state="following"),
-        auto_views=False,
-    )
-
-
 def _property_values(properties: Mapping[str, object]) -> rr.AnyValues | None:
     """Properties as ``rr.AnyValues``: numpy scalars unwrapped, None dropped, others as text."""
     values: dict[str, object] = {}
@@ -445,11 +219,6 @@ def _log_run(
     return len(rows) < len(run.timeseries)
 
 
-def timeline_of(timeseries: pd.DataFrame) -> str:
-    """:data:`TIMELINE`, or :data:`SPEED_TIMELINE` for a steady characteristic (no time)."""
-    return TIMELINE if np.isfinite(timeseries["time_s"].to_numpy()).all() else SPEED_TIMELINE
-
-
 def _log_text(stream: rr.RecordingStream, markdown: str) -> None:
     stream.log(TEXT_ENTITY, rr.TextDocument(markdown, media_type=rr.MediaType.MARKDOWN), static=True)
 
@@ -479,7 +248,7 @@ def _write_atomically(
     are cleaned up, so a long-lived worker process does not keep every stream it ever opened.  On
     error ``path`` is left untouched.
     """
-    from .store import atomic_write
+    from ..store import atomic_write
 
     result: list[T] = []
 
@@ -717,124 +486,3 @@ def _summary_note(
         parts.append(f"{skipped} run-table rows not shown (see runs.parquet)")
     return "; ".join(parts) + "."
 
-
-# --------------------------------------------------------------------------------------------
-# CLI helpers
-# --------------------------------------------------------------------------------------------
-
-
-def rerun_cli() -> list[str]:
-    """Command prefix that runs the ``rerun`` CLI shipped with rerun-sdk."""
-    beside_python = Path(sys.executable).with_name("rerun")
-    if beside_python.is_file() and os.access(beside_python, os.X_OK):
-        return [str(beside_python)]
-    on_path = shutil.which("rerun")
-    return [on_path] if on_path else [sys.executable, "-m", "rerun"]
-
-
-def verify_rrd(path: str | Path) -> None:
-    """Check a file with ``rerun rrd verify`` (footers included).
-
-    Raises
-    ------
-    FileNotFoundError
-        If ``path`` does not exist.
-    RrdVerificationError
-        If the CLI rejects the file; the message carries its output.
-    """
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"no recording at {path}")
-    done = subprocess.run(
-        [*rerun_cli(), "rrd", "verify", str(path)],
-        capture_output=True, text=True, timeout=VERIFY_TIMEOUT_S, check=False,
-    )
-    if done.returncode != 0:
-        message = (done.stderr.strip() or done.stdout.strip())[-4000:]
-        raise RrdVerificationError(f"rerun rrd verify failed for {path} (exit {done.returncode}):\n{message}")
-
-
-def viewer_command(path: str | Path) -> list[str]:
-    """The command that opens the Rerun viewer on ``path``."""
-    return [*rerun_cli(), str(path)]
-
-
-def has_display(environ: Mapping[str, str] | None = None) -> bool:
-    """True when an X11 or Wayland display is available."""
-    env = os.environ if environ is None else environ
-    return bool(env.get("DISPLAY") or env.get("WAYLAND_DISPLAY"))
-
-
-def open_viewer(path: str | Path, wait_s: float = 1.0) -> str:
-    """Open the Rerun viewer on ``path`` when a display exists; say how to open it otherwise.
-
-    The viewer is started detached; this returns once it has run for ``wait_s`` (so that it says
-    "opened" only when the viewer did start) or when it exited before that.
-
-    Returns
-    -------
-    str
-        A message for the user to print: what was started, or the command to run.
-
-    Raises
-    ------
-    FileNotFoundError
-        If ``path`` does not exist.
-    ViewerError
-        If the viewer exited with an error within ``wait_s``.
-    """
-    path = Path(path)
-    if not path.exists():
-        raise FileNotFoundError(f"no recording at {path}")
-    command = viewer_command(path)
-    if not has_display():
-        return f"No display found. Open the recording with:\n  {shlex.join(command)}"
-    import tempfile
-
-    with tempfile.TemporaryFile() as err:
-        proc = subprocess.Popen(command, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=err,
-                                start_new_session=True)
-        try:
-            code = proc.wait(timeout=wait_s)
-        except subprocess.TimeoutExpired:       # still running: it started
-            return f"Opened the Rerun viewer: {shlex.join(command)}"
-        err.seek(0)
-        last = (err.read().decode(errors="replace").strip().splitlines() or [""])[-1][:200]
-    if code == 0:
-        return f"The Rerun viewer command finished at once (it may have handed the file to a running viewer): " \
-               f"{shlex.join(command)}"
-    raise ViewerError(f"the Rerun viewer exited at once with code {code}" + (f" ({last})" if last else "")
-                      + f"; open the recording by hand: {shlex.join(command)}")
-
-
-class ViewerError(OSError):
-    """The viewer did not start (it exited at once with an error): an environment problem."""
-
-
-def read_series(path: str | Path) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-    """Read an .rrd back: temporal scalars per entity as (sim_time [ns], value in display units);
-    for a steady study (no sim_time) as (engine speed [rpm], value).
-
-    The Parquet store stays the primary copy; this is for checks and for scripts that want the
-    recorded curves without the viewer.
-    """
-    from collections import defaultdict
-
-    from rerun.chunk import RrdReader
-
-    parts: dict[str, list[tuple[np.ndarray, np.ndarray]]] = defaultdict(list)
-    for chunk in RrdReader(Path(path)).stream():
-        batch = chunk.to_record_batch()
-        if chunk.is_static or "Scalars:scalars" not in batch.schema.names:
-            continue
-        timeline = TIMELINE if TIMELINE in batch.schema.names else SPEED_TIMELINE   # steady: speed only
-        times = batch.column(timeline).cast("int64").to_numpy()
-        values = np.array([v[0] for v in batch.column("Scalars:scalars").to_pylist()], dtype=np.float64)
-        parts[chunk.entity_path].append((times, values))
-    out = {}
-    for entity, pieces in parts.items():
-        times = np.concatenate([p[0] for p in pieces])
-        values = np.concatenate([p[1] for p in pieces])
-        order = np.argsort(times, kind="stable")
-        out[entity] = (times[order], values[order])
-    return out
