@@ -530,8 +530,8 @@ class Evaluator:
 
     The runs of one scenario are the cases of a list-design study (the pump with the point's
     values and a target's overrides) resolved, planned and executed by the study machinery
-    (:func:`pipeline.designs.resolve_cases`, :func:`pipeline.runner.plan`,
-    :func:`pipeline.runner.execute` on a :data:`pipeline.runner.BACKENDS` backend) in
+    (:func:`pipeline.designs.resolve_cases`, :func:`pipeline.planning.plan`,
+    :func:`pipeline.worker.execute` on a :data:`pipeline.backends.BACKENDS` backend) in
     ``root/runs/<scenario>/``.  A run id is the hash of the resolved pump and scenario, so a point
     asked for again (here, or by a later invocation) reuses its finished run.
     """
@@ -614,8 +614,10 @@ class Evaluator:
             description=f"calibration {self.cal.name}: runs of scenario {scenario}", raw={})
 
     def _run_scenario(self, scenario: str, cases: Mapping[str, Mapping[str, float]]):
+        from .backends import BACKENDS
         from .designs import Case, resolve_cases
-        from .runner import BACKENDS, RunTask, execute, plan, unique_cases
+        from .planning import plan, unique_cases
+        from .worker import RunTask, execute
         from model.simulate import Scenario
 
         known = self.run_cases[scenario]

@@ -1,6 +1,8 @@
 """``vdop-doe``: validate, expand, run, show and view design-of-experiments studies.
 
-Thin commands over :mod:`pipeline.study`, :mod:`pipeline.runner` and :mod:`pipeline.store`.
+Thin commands: each parses its arguments, calls the module that owns the work
+(:mod:`pipeline.study`, :mod:`pipeline.runner`, :mod:`pipeline.store`, :mod:`pipeline.recording`, ...)
+and maps its errors to exit codes and one-line messages.
 Exit codes: 0 all runs ok, 1 some runs failed, 2 bad input (nothing written), 3 environment
 (read-only or full disk, unwritable --out, corrupt stored file), 130 interrupted (Ctrl-C),
 143 terminated (SIGTERM), 70 a bug in vdop-doe (the only case with a traceback).
@@ -8,7 +10,6 @@ Exit codes: 0 all runs ok, 1 some runs failed, 2 bad input (nothing written), 3 
 from __future__ import annotations
 
 import errno
-import os
 import re
 import signal
 import sys
@@ -23,9 +24,10 @@ import typer
 from typer.core import TyperGroup
 
 from . import store
-from .runner import OverviewOptions, Prestart, probably_complete, run_study, unique_cases
+from .planning import run_matrix, unique_cases
+from .runner import OverviewOptions, run_checked, summary_lines
 from .store import CorruptFileError, LockError, PathError
-from .study import MAX_RUNS, MAX_SAMPLES, Study, StudyError, check_runs, load_study, parse_overrides
+from .study import MAX_RUNS, MAX_SAMPLES, Study, StudyError, load_study, parse_overrides
 
 EXIT_OK, EXIT_FAILED_RUNS, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
 EXIT_ENVIRONMENT, EXIT_TERMINATED, EXIT_BUG = 3, 143, 70
@@ -124,10 +126,7 @@ def expand(study_file: StudyFile, set_: SetOption = None, max_runs: MaxRuns = MA
     study = _load(study_file, set_, max_runs=max_runs, max_samples=max_samples)
     all_cases = study.run_cases()
     cases = unique_cases(all_cases)
-    keys = list(dict.fromkeys(k for rc in cases for k in rc.case.values))
-    frame = pd.DataFrame([{"run_id": rc.run_id, "label": rc.case.label,
-                           **{k: rc.case.values.get(k) for k in keys},
-                           "note": "invalid: " + rc.invalid if rc.invalid else ""} for rc in cases])
+    frame = run_matrix(cases)
     with pd.option_context("display.max_rows", None, "display.max_columns", None, "display.width", 200):
         typer.echo(frame.to_string(index=False))
     dupes = len(all_cases) - len(cases)
@@ -160,7 +159,7 @@ def run(
     study = _load(study_file, set_, expand=False, max_runs=max_runs, max_samples=max_samples)
     if jobs is not None and not (jobs >= 1 or jobs == -1):
         raise _fail(f"--jobs: got {jobs}; allowed: an integer >= 1, or -1 for all cores")
-    from .cluster import StoreURLError, split_out     # no dask imported: it loads only when a cluster is used
+    from .cluster import StoreURLError, run_study_objectstore, split_out   # no dask imported until a cluster is used
 
     if scheduler is not None and backend is not Backend.dask:
         raise _fail(f"--scheduler {scheduler}: allowed only with --backend dask")
@@ -173,35 +172,29 @@ def run(
     workers_write = out is not None and "://" in out
     if workers_write and backend is not Backend.dask:
         raise _fail(f"--out {out}: a URL is written by Dask workers; allowed: --backend dask, or a folder path")
-    if store_url is not None:
-        return _run_objectstore(study, study_file, store_url, jobs, scheduler, force, rerun_failed)
+    layout = None
+    if store_url is None:
+        try:
+            layout = store.study_layout(store.results_root(out_path), study.name)
+        except PathError as err:
+            raise _fail(f"{study_file}: {err}") from None
     try:
-        layout = store.study_layout(store.results_root(out_path), study.name)
-    except PathError as err:
-        raise _fail(f"{study_file}: {err}") from None
-    # the workers start now and warm up while the design is checked, expanded and planned,
-    # unless this very study finished last time (then there is most likely nothing to run)
-    done_before = not (force or rerun_failed or set_) and probably_complete(study, layout)
-    workers = jobs if jobs is not None else study.jobs
-    workers = min(workers if workers > 0 else (os.cpu_count() or 1), max(study.size, 1))   # none idle
-    prestart = None if done_before else Prestart(study, workers, backend.value)
-    try:
-        check_runs(study)
-        outcome = run_study(study, layout, jobs=jobs, force=force, rerun_failed=rerun_failed,
-                            backend=backend.value, recordings=not no_rrd, rrd_per_run=rrd_per_run or None,
-                            overview=OverviewOptions(max_runs=rrd_max_runs, decimate_to=rrd_decimate),
-                            argv=sys.argv, prestart=prestart, scheduler=scheduler, workers_write=workers_write)
-    except StudyError as err:
-        raise _fail(str(err)) from None
-    except LockError as err:
+        if layout is None:      # --out s3://bucket/prefix: the workers put the runs into the object store
+            outcome = run_study_objectstore(study, store_url, jobs=jobs, scheduler=scheduler, force=force,
+                                            rerun_failed=rerun_failed, argv=sys.argv)
+        else:
+            outcome = run_checked(study, layout, overridden=bool(set_), jobs=jobs, force=force,
+                                  rerun_failed=rerun_failed, backend=backend.value, recordings=not no_rrd,
+                                  rrd_per_run=rrd_per_run or None,
+                                  overview=OverviewOptions(max_runs=rrd_max_runs, decimate_to=rrd_decimate),
+                                  argv=sys.argv, scheduler=scheduler, workers_write=workers_write)
+    except (StudyError, LockError, StoreURLError) as err:
         raise _fail(str(err)) from None
     except _cluster_errors() as err:
         typer.echo(f"error: {err}", err=True)
         raise typer.Exit(EXIT_ENVIRONMENT) from None
-    finally:
-        if prestart is not None:
-            prestart.close()
-    _summary(study, layout, outcome)
+    for line in summary_lines(study.name, layout, outcome):
+        typer.echo(line)
     _exit_for(outcome)
 
 
@@ -214,23 +207,6 @@ def _cluster_errors() -> tuple[type[BaseException], ...]:
     from .cluster import ClusterError, VersionMismatch
 
     return ClusterError, VersionMismatch
-
-
-def _run_objectstore(study: Study, study_file: Path, url: str, jobs, scheduler, force: bool, rerun_failed: bool) -> None:
-    """``run --out s3://bucket/prefix``: the workers put the runs into the object store."""
-    from .cluster import StoreURLError, run_study_objectstore
-
-    try:
-        check_runs(study)
-        outcome = run_study_objectstore(study, url, jobs=jobs, scheduler=scheduler, force=force,
-                                        rerun_failed=rerun_failed, argv=sys.argv)
-    except (StudyError, LockError, StoreURLError) as err:
-        raise _fail(str(err)) from None
-    except _cluster_errors() as err:
-        typer.echo(f"error: {err}", err=True)
-        raise typer.Exit(EXIT_ENVIRONMENT) from None
-    _summary(study, None, outcome)
-    _exit_for(outcome)
 
 
 def _exit_for(outcome) -> None:
@@ -247,33 +223,6 @@ def _on_sigterm(signum, frame) -> None:
     if not _TERMINATED:
         _TERMINATED.append(signum)
         raise KeyboardInterrupt
-
-
-def _summary(study: Study, layout: store.StudyLayout, outcome) -> None:
-    table = outcome.table
-    ok = int((table["status"] == "ok").sum())
-    typer.echo(f"{study.name}: {outcome.total} run(s): {ok} ok, {len(outcome.failed)} failed"
-               + (f", {outcome.missing} not run" if outcome.missing else "")
-               + f"; {outcome.executed} run now, {outcome.skipped} already done; {outcome.wall_s:.1f} s")
-    for row in outcome.failed.head(10).itertuples(index=False):
-        typer.echo(f"  failed: {row.label} [{row.status}] {row.message}")
-    if len(outcome.failed) > 10:
-        typer.echo(f"  ... {len(outcome.failed) - 10} more in runs.parquet")
-    if outcome.restored:
-        typer.echo(f"{outcome.restored} run(s) of this design taken back from archive/ (not run again)")
-    if outcome.archived and layout is None:        # an object store: show and clean need a local copy
-        typer.echo(f"{outcome.archived} run(s) no longer in the design moved to archive/ (nothing deleted)")
-    elif outcome.archived:
-        typer.echo(f"{outcome.archived} run(s) no longer in the design moved to archive/ (nothing deleted; "
-                   f"vdop-doe show {layout.root} --all-runs lists them, vdop-doe clean {layout.root} "
-                   "--keep-current removes them)")
-    if outcome.foreign:
-        typer.echo(f"left alone: {outcome.foreign} file(s) in the run folders that vdop-doe did not write "
-                   "(pd.read_parquet of timeseries/ reads any Parquet among them too)")
-    for note in outcome.notes:
-        typer.echo(note)
-    if layout is not None:
-        typer.echo(f"results: {layout.root}")
 
 
 def _layout(folder: Path) -> store.StudyLayout:
@@ -318,12 +267,8 @@ def clean(
     except LockError as err:
         raise _fail(str(err)) from None
     what = "archived run(s)" if keep_current else "run(s), the tables, manifest and recordings"
-    typer.echo(f"{layout.root}: removed {done.runs} {what}: {done.files} file(s), {_size(done.bytes)} freed"
+    typer.echo(f"{layout.root}: removed {done.runs} {what}: {done.files} file(s), {store.format_size(done.bytes)} freed"
                + (f"; left alone {done.kept_foreign} file(s) vdop-doe did not write" if done.kept_foreign else ""))
-
-
-def _size(n: int) -> str:
-    return f"{n / 1e6:.1f} MB" if n >= 1e5 else f"{n / 1e3:.1f} kB"
 
 
 @app.command()

@@ -3,9 +3,9 @@
 Two ways of getting the results into the study folder:
 
 * **The study's process writes** (default).  A worker needs nothing but the installed package: it
-  simulates a run (:func:`pipeline.runner.compute`) and sends back the run's record and the bytes
+  simulates a run (:func:`pipeline.worker.compute`) and sends back the run's record and the bytes
   of its Parquet series (and recording); the study's process stores them with the same atomic
-  writes as a loky worker (:func:`pipeline.runner.store_computed`), as they arrive.  Only a
+  writes as a loky worker (:func:`pipeline.worker.store_computed`), as they arrive.  Only a
   bounded number of runs is in flight (twice the workers' threads, at least 4), so the memory of
   the study's process stays flat however large the study.
 * **The workers write** into a store they all reach (``--out`` given as a URL).  ``file:///path``:
@@ -39,8 +39,9 @@ from urllib.parse import urlparse
 import pandas as pd
 
 from . import store
-from .runner import (ONE_THREAD_ENV, Computed, RunOutcome, RunTask, VersionMismatch, compute, execute,
-                     installed_versions, store_computed, version_mismatch_text)
+from .backends import ONE_THREAD_ENV
+from .worker import (Computed, RunOutcome, RunTask, VersionMismatch, compute, execute, installed_versions,
+                     store_computed, version_mismatch_text)
 from .store import StudyLayout
 
 __all__ = ["ClusterError", "StoreURLError", "VersionMismatch", "outcomes", "connect", "split_out", "ObjectStore", "run_study_objectstore",
@@ -176,7 +177,7 @@ def _stream(client: Any, fn: Callable, tasks: Iterable[RunTask]) -> Iterator[Any
 def outcomes(tasks: list[RunTask], jobs: int, scheduler: str | None, *, layout: StudyLayout | None = None,
              workers_write: bool = False) -> Iterator[RunOutcome]:
     """Run ``tasks`` on a Dask cluster; each outcome once its run is stored.  ``workers_write``:
-    the workers store the runs themselves (:func:`pipeline.runner.execute` into a folder they
+    the workers store the runs themselves (:func:`pipeline.worker.execute` into a folder they
     share); otherwise this process stores what they send back into ``layout``."""
     with connect(scheduler, jobs) as client:
         if workers_write:
@@ -246,7 +247,7 @@ _stores: dict[str, ObjectStore] = {}
 
 
 def _compute_and_put(task: RunTask) -> Computed:
-    """On a worker: :func:`pipeline.runner.compute`, then the series and the record (last) put
+    """On a worker: :func:`pipeline.worker.compute`, then the series and the record (last) put
     into the object store; returns the record only (the study's process keeps no bytes)."""
     computed = compute(task)
     target = _stores.get(task.store_url) or _stores.setdefault(task.store_url, ObjectStore(task.store_url))
@@ -317,13 +318,22 @@ def run_study_objectstore(study: Any, url: str, *, jobs: int | None = None, sche
     ``url/<name>``, the workers put the runs there, this process puts design.parquet, runs.parquet
     and manifest.json.  No recordings (a viewer reads local files: copy the folder down and run
     the study there without ``--no-rrd`` to add them).  There is no lock in an object store: one
-    study process per folder at a time."""
-    from . import runner
+    study process per folder at a time.  The design check that ``load_study(..., expand=False)``
+    skipped comes first (:func:`pipeline.study.check_runs`, which raises ``StudyError``)."""
+    from model.params import get_value
+    from model.simulate import Scenario
 
-    started_at, t0 = runner._now(), time.perf_counter()
+    from . import runner
+    from .manifest import build_manifest, utc_now
+    from .planning import plan, unique_cases, workers_for
+    from .progress import Progress
+    from .study import check_runs
+
+    check_runs(study)
+    started_at, t0 = utc_now(), time.perf_counter()
     target = ObjectStore(f"{url}/{study.name}")
     all_cases = study.run_cases()
-    cases = runner.unique_cases(all_cases)
+    cases = unique_cases(all_cases)
     jobs = jobs if jobs is not None else study.jobs
     layout = StudyLayout(Path(study.name))       # names only: nothing is written through it
     previous = json.loads(target.get("manifest.json") or b"null")
@@ -335,15 +345,15 @@ def run_study_objectstore(study: Any, url: str, *, jobs: int | None = None, sche
     archived, restored = _archive_and_restore(target, current)
     target.put("design.parquet", _table_bytes(runner._design_table(all_cases)))
     records = _trusted(target, [rc.run_id for rc in cases])
-    todo = runner.plan(cases, records, force=force, rerun_failed=rerun_failed, timeout_s=study.timeout_s)
-    scenario = runner.Scenario(study.profile, study.output_rate_hz)
+    todo = plan(cases, records, force=force, rerun_failed=rerun_failed, timeout_s=study.timeout_s)
+    scenario = Scenario(study.profile, study.output_rate_hz)
     tasks = [RunTask(rc, scenario, study.solver, study.solver_options, study.timeout_s, study.measured, layout,
                      False, None if scheduler else os.getpid(), installed_versions(), target.url) for rc in todo]
-    workers = runner._workers_for(jobs, len(tasks))
+    workers = workers_for(jobs, len(tasks))
     outcome = runner.StudyOutcome(len(cases), 0, len(cases) - len(todo), pd.DataFrame(), 0.0,
                                   duplicates=len(all_cases) - len(cases), archived=archived, restored=restored)
-    meter = runner.Progress(study.name, len(cases), outcome.skipped, progress) if progress else None
-    manifest = runner._manifest(study, layout, started_at, argv, "dask", workers)
+    meter = Progress(study.name, len(cases), outcome.skipped, progress) if progress else None
+    manifest = build_manifest(study, layout, started_at, argv, "dask", workers)
     manifest["execution"].update(scheduler=scheduler or "local", workers_write=True, store=target.url)
     manifest["layout"] = {k: v for k, v in manifest["layout"].items() if k not in ("recordings", "study_recording")}
     _put_manifest(target, {**manifest, "complete": False})
@@ -361,13 +371,13 @@ def run_study_objectstore(study: Any, url: str, *, jobs: int | None = None, sche
         base = {f.key: f.base for f in study.factors}
         for rc in cases:
             for key in rc.case.values:
-                base.setdefault(key, runner.get_value(study.pump, key))
+                base.setdefault(key, get_value(study.pump, key))
         outcome.table = store.runs_table(cases, records, base)
         target.put("runs.parquet", _table_bytes(outcome.table))
         outcome.wall_s = time.perf_counter() - t0
         counts = outcome.table["status"].value_counts().to_dict() if len(outcome.table) else {}
         _put_manifest(target, {
-            **manifest, "complete": complete and len(outcome.table) == len(cases), "finished_at": runner._now(),
+            **manifest, "complete": complete and len(outcome.table) == len(cases), "finished_at": utc_now(),
             "timings": {"wall_s": outcome.wall_s, "runs_executed": outcome.executed, "runs_skipped": outcome.skipped},
             "runs": {"total": len(cases), "stored": len(outcome.table), "by_status": counts,
                      "duplicates_dropped": outcome.duplicates}})

@@ -46,7 +46,7 @@ from model.metrics import FLAG_NAMES, METRIC_NAMES
 __all__ = ["PathError", "LockError", "OtherStudyError", "CorruptFileError", "read_table", "StudyLayout", "results_root", "study_layout", "atomic_write",
            "write_timeseries", "write_timeseries_checked", "encode_timeseries", "write_timeseries_bytes", "series_facts", "check_series", "verify", "Verified", "discard_run", "write_record", "read_record", "trusted_records", "runs_table",
            "write_table", "write_manifest", "read_manifest", "clean_temporaries", "archive_runs", "restore_runs",
-           "archive_manifest", "foreign_files", "all_runs", "clean", "Cleaned", "study_lock",
+           "archive_manifest", "foreign_files", "all_runs", "clean", "Cleaned", "format_size", "study_lock",
            "read_runs", "METRIC_COLUMNS", "RESULTS_DIR"]
 
 RESULTS_DIR = "results"
@@ -562,6 +562,11 @@ class Cleaned:
     files: int = 0
     bytes: int = 0
     kept_foreign: int = 0
+
+
+def format_size(n: int) -> str:
+    """``n`` bytes as a readable size: kB below 100 kB, MB above."""
+    return f"{n / 1e6:.1f} MB" if n >= 1e5 else f"{n / 1e3:.1f} kB"
 
 
 def clean(layout: StudyLayout, keep_current: bool = False) -> Cleaned:

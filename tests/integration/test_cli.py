@@ -174,7 +174,7 @@ def test_dask_backend_equals_loky(in_tmp, solver):
 
 
 def test_a_design_that_expands_to_nothing_exits_2_after_the_workers_started(in_tmp, monkeypatch):
-    """``run`` checks the expansion after starting the workers (pipeline.runner.Prestart): the
+    """``run`` checks the expansion after starting the workers (pipeline.backends.Prestart): the
     error is still the study file's, and nothing is written."""
     from pipeline.study import Study
 

@@ -20,7 +20,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from pipeline.runner import ONE_THREAD_ENV
+from pipeline.backends import ONE_THREAD_ENV
 
 distributed = pytest.importorskip("distributed")
 
@@ -291,8 +291,8 @@ def test_bad_cluster_options_exit_2(doe, args, message, monkeypatch):
 
 
 def test_versions_are_checked_on_the_worker_too():
-    """A worker that joins after the study's check refuses each run itself (pipeline.runner.check_versions)."""
-    from pipeline.runner import VersionMismatch, check_versions, installed_versions
+    """A worker that joins after the study's check refuses each run itself (pipeline.worker.check_versions)."""
+    from pipeline.worker import VersionMismatch, check_versions, installed_versions
 
     check_versions(installed_versions())                        # the same versions: runs
     other = tuple((k, v + "-other") if k == "model" else (k, v) for k, v in installed_versions())

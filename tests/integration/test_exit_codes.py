@@ -11,7 +11,7 @@ import sys
 
 import pytest
 
-from pipeline import cli, store
+from pipeline import runner, store
 
 
 @pytest.fixture
@@ -82,6 +82,6 @@ def test_a_bug_keeps_its_traceback_and_exits_70(in_tmp, monkeypatch):
     def broken(*args, **kwargs):
         raise TypeError("a bug")
 
-    monkeypatch.setattr(cli, "run_study", broken)
+    monkeypatch.setattr(runner, "run_study", broken)
     done = in_tmp.invoke("run", in_tmp.write_study(), "--no-rrd", "--jobs", "1", rc=70)
     assert "Traceback" in done.output and "TypeError: a bug" in done.output and "please report it" in done.output

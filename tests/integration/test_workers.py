@@ -12,7 +12,7 @@ import pandas as pd
 import psutil
 import pytest
 
-from pipeline import cli, runner
+from pipeline import backends, runner
 
 # 8 runs of a four-step speed profile (~0.3 s each): long enough to stop the study mid-way
 FACTORS = {"spool.spring_rate": {"scale": [0.8, 0.9, 1, 1.1, 1.2]}, "ring.spring_rate": {"scale": [0.5, 1, 1.5, 2]}}
@@ -81,14 +81,14 @@ def test_jobs_above_the_number_of_runs_starts_no_idle_worker(doe, monkeypatch):
 
     def inline(tasks, jobs):
         asked["run loop"] = jobs
-        return runner._inline(tasks, jobs)
+        return backends._inline(tasks, jobs)
 
-    class Spy(runner.Prestart):
+    class Spy(backends.Prestart):
         def __init__(self, study, jobs, backend):
             asked["prestart"] = jobs
             super().__init__(study, jobs, "inline")          # starts nothing
 
-    monkeypatch.setitem(runner.BACKENDS, "loky", inline)
-    monkeypatch.setattr(cli, "Prestart", Spy)
+    monkeypatch.setitem(backends.BACKENDS, "loky", inline)
+    monkeypatch.setattr(runner, "Prestart", Spy)
     doe.invoke("run", doe.write_study(), "--no-rrd", "--jobs", "8", rc=0)     # 3 runs
     assert asked == {"prestart": 3, "run loop": 3}

@@ -1,4 +1,5 @@
-"""One run, failure capture, planning and the study loop (pipeline/runner.py).
+"""One run, failure capture, planning and the study loop (pipeline/worker.py, backends.py,
+planning.py, progress.py, runner.py).
 
 The expected values are independent: the same case simulated directly with ``model.simulate``,
 the model's own statuses for a wall-time limit too small for any step, and the parameter
@@ -13,11 +14,13 @@ import pandas as pd
 import pytest
 
 from model.simulate import Scenario, simulate
-from pipeline import runner, store
+from pipeline import backends, planning, progress, store, worker
 from pipeline.designs import Case, RunCase
-from pipeline.runner import RunTask, execute, plan, run_study
+from pipeline.planning import plan
+from pipeline.runner import run_study
 from pipeline.store import StudyLayout
 from pipeline.study import load_study
+from pipeline.worker import RunTask, execute
 
 
 @pytest.fixture
@@ -67,7 +70,7 @@ def test_invalid_combination_is_a_failed_row(doe, small):
     rc = RunCase(Case(0, "too eccentric", {"geometry.max_eccentricity": 0.0045}), "feedfeedfeedfeed", None,
                  "geometry.max_eccentricity: rotor_radius + max_eccentricity must be < ring_radius")
     out = execute(task_for(small, rc, layout))
-    assert out.status == runner.STATUS_INVALID and "ring_radius" in out.message
+    assert out.status == worker.STATUS_INVALID and "ring_radius" in out.message
     assert not layout.timeseries_path(rc.run_id).exists()
 
 
@@ -83,9 +86,9 @@ def test_plan_skips_done_runs_unless_told():
 
 def test_progress_lines_without_a_tty():
     stream = io.StringIO()
-    meter = runner.Progress("s", total=3, already=1, stream=stream, every_s=0.0)
-    meter.update(runner.RunOutcome("a", "a", "ok", "ok"))
-    meter.update(runner.RunOutcome("b", "b", "timeout", "slow"))
+    meter = progress.Progress("s", total=3, already=1, stream=stream, every_s=0.0)
+    meter.update(worker.RunOutcome("a", "a", "ok", "ok"))
+    meter.update(worker.RunOutcome("b", "b", "timeout", "slow"))
     lines = stream.getvalue().splitlines()
     assert lines[0].startswith("s: 2/3 runs, 0 failed") and lines[-1].startswith("s: 3/3 runs, 1 failed")
     assert "ETA" in lines[0] and "\r" not in stream.getvalue()
@@ -113,7 +116,7 @@ def test_a_programming_error_stops_the_study(doe, small, monkeypatch):
             raise TypeError("a bug")
         return simulate(pump, scenario, **kwargs)
 
-    monkeypatch.setattr(runner, "simulate", broken)
+    monkeypatch.setattr(worker, "simulate", broken)
     with pytest.raises(TypeError, match="a bug"):
         run_study(small, layout, jobs=1, backend="inline", recordings=False, progress=None)
     table = pd.read_parquet(layout.runs_parquet)              # rebuilt from what finished
@@ -171,7 +174,7 @@ def test_prestarted_workers_are_the_ones_the_run_loop_gets(small):
 
     from joblib import Parallel, delayed, parallel_config
 
-    warm = runner.Prestart(small, 2, "loky").wait()
+    warm = backends.Prestart(small, 2, "loky").wait()
     assert warm and os.getpid() not in warm
     with parallel_config(backend="loky", inner_max_num_threads=1):      # the run loop's settings
         used = set(Parallel(n_jobs=2)(delayed(os.getpid)() for _ in range(8)))
@@ -179,23 +182,23 @@ def test_prestarted_workers_are_the_ones_the_run_loop_gets(small):
 
 
 def test_prestart_only_for_a_loky_pool(small):
-    assert runner.Prestart(small, 1, "loky").wait() == set()        # --jobs 1: its own one-worker pool
-    assert runner.Prestart(small, 2, "inline").wait() == set()
-    assert runner.Prestart(small, 2, "dask").wait() == set()
+    assert backends.Prestart(small, 1, "loky").wait() == set()        # --jobs 1: its own one-worker pool
+    assert backends.Prestart(small, 2, "inline").wait() == set()
+    assert backends.Prestart(small, 2, "dask").wait() == set()
 
 
 def test_a_finished_study_is_recognised_and_a_warm_up_is_closed(doe, small):
     layout = StudyLayout(doe.tmp_path / "out")
-    assert not runner.probably_complete(small, layout)                     # nothing there yet
-    prestart = runner.Prestart(small, 2, "loky")
+    assert not planning.probably_complete(small, layout)                     # nothing there yet
+    prestart = backends.Prestart(small, 2, "loky")
     first = run_study(small, layout, jobs=2, recordings=False, progress=None, prestart=prestart)
     assert first.executed == 3 and prestart._pending is None
-    assert runner.probably_complete(small, layout)                         # so the CLI starts no workers
-    prestart = runner.Prestart(small, 2, "loky")                           # had it started some anyway
+    assert planning.probably_complete(small, layout)                         # so the CLI starts no workers
+    prestart = backends.Prestart(small, 2, "loky")                           # had it started some anyway
     again = run_study(small, layout, jobs=2, recordings=False, progress=None, prestart=prestart)
     assert again.executed == 0 and again.skipped == 3 and prestart._pending is None
     changed = load_study(doe.write_study(factors={"spool.spring_rate": {"scale": [1, 1.5]}}))
-    assert not runner.probably_complete(changed, layout)                   # another study file
+    assert not planning.probably_complete(changed, layout)                   # another study file
 
 
 def test_the_manifest_lists_the_compiler_versions(doe, small):

@@ -1,0 +1,70 @@
+"""Planning: which runs execute now (:func:`plan`), the design's distinct runs, the workers
+worth starting, and whether the last invocation already finished this study.
+"""
+from __future__ import annotations
+
+import os
+
+import pandas as pd
+
+from model import MODEL_VERSION
+
+from . import store
+from .designs import RunCase
+from .manifest import study_hashes
+from .store import StudyLayout
+from .study import Study
+
+__all__ = ["plan", "probably_complete", "run_matrix", "unique_cases", "workers_for"]
+
+
+def plan(run_cases: list[RunCase], records: dict[str, dict], *, force: bool = False, rerun_failed: bool = False,
+         timeout_s: float | None = None) -> list[RunCase]:
+    """The runs to execute now: missing ones, all with ``force``, failed ones with ``rerun_failed``.
+
+    A run that timed out is also run again when the timeout is now longer than it had.
+    """
+    todo = []
+    for rc in run_cases:
+        record = records.get(rc.run_id)
+        if force or record is None:
+            todo.append(rc)
+        elif record["status"] != "ok" and rerun_failed:
+            todo.append(rc)
+        elif record["status"] == "timeout" and _longer(timeout_s, record.get("timeout_s")):
+            todo.append(rc)
+    return todo
+
+
+def _longer(now: float | None, before: float | None) -> bool:
+    return before is not None and (now is None or now > before)
+
+
+def unique_cases(run_cases: list[RunCase]) -> list[RunCase]:
+    seen: set[str] = set()
+    return [rc for rc in run_cases if not (rc.run_id in seen or seen.add(rc.run_id))]
+
+
+def run_matrix(cases: list[RunCase]) -> pd.DataFrame:
+    """The run matrix ``vdop-doe expand`` prints: run id, label, every factor value, and a note
+    for a case the parameter checks reject."""
+    keys = list(dict.fromkeys(k for rc in cases for k in rc.case.values))
+    return pd.DataFrame([{"run_id": rc.run_id, "label": rc.case.label,
+                          **{k: rc.case.values.get(k) for k in keys},
+                          "note": "invalid: " + rc.invalid if rc.invalid else ""} for rc in cases])
+
+
+def workers_for(jobs: int, runs: int) -> int:
+    """Workers worth starting for ``runs`` runs: ``jobs`` (-1: every core), at most one per run."""
+    wanted = jobs if jobs > 0 else (os.cpu_count() or 1)
+    return max(1, min(wanted, runs))
+
+
+def probably_complete(study: Study, layout: StudyLayout) -> bool:
+    """Whether the last invocation finished this same study (its manifest says so, with the same
+    study, pump, profile and measured-trace files and model version).  Only decides whether
+    workers are worth starting early; the records still decide what runs."""
+    manifest = store.read_manifest(layout)
+    return bool(manifest and manifest.get("complete") and manifest.get("hashes") == study_hashes(study)
+                and (manifest.get("versions") or {}).get("model") == MODEL_VERSION)
+
