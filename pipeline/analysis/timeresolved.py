@@ -179,5 +179,5 @@ def write_recording(path: Path, *, study_name: str, factors: list[str], time_s: 
     blueprint = rrb.Blueprint(rrb.Vertical(*rows), rrb.BlueprintPanel(state="collapsed"),
                               rrb.SelectionPanel(state="collapsed"),
                               rrb.TimePanel(state="collapsed", timeline=rec.TIMELINE), auto_views=False)
-    rec._write_atomically(path, application_id=rec.APPLICATION_ID, recording_id=f"{study_name}-sensitivity",
-                         blueprint=blueprint, log=log)
+    rec.write_rrd_atomically(path, application_id=rec.APPLICATION_ID, recording_id=f"{study_name}-sensitivity",
+                             blueprint=blueprint, log=log)

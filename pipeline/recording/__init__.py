@@ -56,6 +56,7 @@ from .writing import (
     RunSeries,
     markdown_table,
     properties_table,
+    write_rrd_atomically,
     write_run_recording,
     write_study_recording,
 )
@@ -98,6 +99,7 @@ __all__ = [
     "timeline_of",
     "verify_rrd",
     "viewer_command",
+    "write_rrd_atomically",
     "write_run_recording",
     "write_study_recording",
 ]

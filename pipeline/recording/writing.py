@@ -58,6 +58,7 @@ __all__ = [
     "RunSeries",
     "markdown_table",
     "properties_table",
+    "write_rrd_atomically",
     "write_run_recording",
     "write_study_recording",
 ]
@@ -232,7 +233,7 @@ def _send_property(stream: rr.RecordingStream, name: str, properties: Mapping[st
 T = TypeVar("T")
 
 
-def _write_atomically(
+def write_rrd_atomically(
     path: Path,
     *,
     application_id: str,
@@ -369,7 +370,7 @@ def write_run_recording(
         _log_text(stream, f"## {label}\n\n" + markdown_table(properties_table(info)))
         _log_run(stream, run)
 
-    _write_atomically(
+    write_rrd_atomically(
         path,
         application_id=application_id,
         recording_id=str(run_id),
@@ -465,7 +466,7 @@ def write_study_recording(
         _log_text(stream, f"## {study_name}\n\n{note}\n\n{markdown_table(run_table)}")
         return RecordingSummary(path, len(written), skipped, decimated, note)
 
-    return _write_atomically(
+    return write_rrd_atomically(
         path,
         application_id=application_id,
         recording_id=study_name,

@@ -458,7 +458,7 @@ def test_recordings_are_written_by_the_one_atomic_writer(tmp_path):
         raise RuntimeError("killed")
 
     with pytest.raises(RuntimeError):
-        recording.writing._write_atomically(target, application_id="t", recording_id="r", blueprint=rrb.Blueprint(), log=log)
+        recording.write_rrd_atomically(target, application_id="t", recording_id="r", blueprint=rrb.Blueprint(), log=log)
     assert len(seen) == 1 and store._TMP_MARK in seen[0] and seen[0].startswith(".run.rrd")
     assert not list(layout.recordings_dir.iterdir())
     (layout.recordings_dir / seen[0]).write_bytes(b"left by a killed process")
