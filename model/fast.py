@@ -86,7 +86,6 @@ __all__ = ["integrate_fast", "operating_points", "DEFAULT_OPTIONS", "KERNELS_DIG
 DEFAULT_OPTIONS = SolverOptions(rtol=1e-4, atol_pu=1e-6)
 
 _WALL_CHECK_STEPS = 128   # read the wall clock every this many steps (~1 us each: <0.1 % of a run)
-_EVENT_EPS = stops.EVENT_EPS  # stop events fire this many strokes beyond the stop (model/stops.py)
 _VELOCITY_RATE = 1e3      # [1/s] velocity tolerance >= position tolerance per millisecond
 _JAC_MAX_AGE_S = 0.5      # refresh the Jacobian (and the stability check) at least this often
 _KNOT_GROWTH = 2.0
@@ -225,6 +224,8 @@ _settled_mode = _jit(stops.settled_mode)
 _transition_kind = _jit(stops.transition_kind)
 _release_margin = _jit(stops.release_margin)
 _event_code = _jit(stops.event_code)
+_stop_event_value = _jit(stops.stop_event_value)
+_release_event_value = _jit(stops.release_event_value)
 
 
 @_jit
@@ -494,14 +495,12 @@ def _radau_step(t, t_b, y, f_cur, seg, held, table, kc, rtol, atol, typ, max_ste
 def _event_value(kind, body, t, y, seg, lower, upper, overlap, table, kc):
     """Value of one event function: 0 lower stop, 1 upper stop, 2 / 4 release from the lower / upper
     stop (static force beyond PumpSystem.release_margin), 3 crack."""
-    if kind == 0:
-        return y[2 * body] - lower[body] + _EVENT_EPS * upper[body]
-    if kind == 1:
-        return y[2 * body] - upper[body] - _EVENT_EPS * upper[body]
+    if kind == 0 or kind == 1:
+        return _stop_event_value(kind == 1, y[2 * body], lower[body], upper[body])
     if kind == 2 or kind == 4:
         f_s, f_r = _k_static_forces(seg[1] + seg[2] * (t - seg[0]), y[0], y[2], table, kc)
         margin = _release_margin(kc.k_s if body == 0 else kc.k_r, upper[body])
-        return (f_s if body == 0 else f_r) + (-margin if kind == 2 else margin)
+        return _release_event_value(f_s if body == 0 else f_r, LOWER if kind == 2 else UPPER, margin)
     return y[0] - overlap
 
 

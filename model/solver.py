@@ -114,24 +114,21 @@ class _Modes:
 def _event_functions(system: PumpSystem, modes: _Modes, speed):
     """Terminal events for the current modes; each returns its body index via ``.body``."""
     fns = []
-    eps = stops.EVENT_EPS * system.upper
     for body in (SPOOL, RING):
         lo, hi, m = system.lower[body], system.upper[body], modes.mode[body]
         i = 2 * body
         if m == FREE:
-            def g_lo(t, y, i=i, lo=lo, e=eps[body]):
-                return y[i] - lo + e
-            def g_hi(t, y, i=i, hi=hi, e=eps[body]):
-                return y[i] - hi - e
+            def g_lo(t, y, i=i, lo=lo, hi=hi):
+                return stops.stop_event_value(False, y[i], lo, hi)
+            def g_hi(t, y, i=i, lo=lo, hi=hi):
+                return stops.stop_event_value(True, y[i], lo, hi)
             g_lo.direction, g_hi.direction = -1.0, 1.0
             g_lo.body = g_hi.body = body
             g_lo.kind, g_hi.kind = "lower", "upper"
             fns += [g_lo, g_hi]
         else:  # released when the force exceeds the margin away from the stop
-            off = -system.release_margin[body] if m == LOWER else system.release_margin[body]
-
-            def g_force(t, y, body=body, off=off):
-                return float(system.static_forces(speed(t), y[0], y[2])[body]) + off
+            def g_force(t, y, body=body, m=m, margin=system.release_margin[body]):
+                return stops.release_event_value(float(system.static_forces(speed(t), y[0], y[2])[body]), m, margin)
             g_force.direction = 1.0 if m == LOWER else -1.0
             g_force.body, g_force.kind = body, "release"
             fns.append(g_force)

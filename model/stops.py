@@ -27,7 +27,8 @@ import numpy as np
 
 __all__ = ["FREE", "LOWER", "UPPER", "SPOOL", "RING", "BODY_NAMES", "HIT_LOWER", "HIT_UPPER", "LEAVE_LOWER",
            "LEAVE_UPPER", "CRACK_OPEN", "CRACK_CLOSE", "Event", "Status", "EVENT_EPS", "RELEASE_STROKES",
-           "STABILITY_CAP", "event_code", "settled_mode", "transition_kind", "release_margin", "stability_cap"]
+           "STABILITY_CAP", "event_code", "settled_mode", "transition_kind", "stop_event_value",
+           "release_event_value", "release_margin", "stability_cap"]
 
 FREE, LOWER, UPPER = 0, 1, 2
 SPOOL, RING = 0, 1
@@ -125,6 +126,20 @@ def transition_kind(old, new):
     if new == UPPER:
         return HIT_UPPER
     return LEAVE_LOWER if old == LOWER else LEAVE_UPPER
+
+
+def stop_event_value(upper_side, x, lower, upper):
+    """The event function of reaching a stop: zero EVENT_EPS strokes beyond the lower stop
+    (``upper_side`` False, falling through it) or the upper one (True, rising through it)."""
+    if upper_side:
+        return x - upper - EVENT_EPS * upper
+    return x - lower + EVENT_EPS * upper
+
+
+def release_event_value(force, held_at, margin):
+    """The event function of a release: zero where the held body's static force points away from
+    its stop (held_at LOWER or UPPER) by the margin (rising through it at the lower stop)."""
+    return force + (-margin if held_at == LOWER else margin)
 
 
 def release_margin(spring_rate, stroke):

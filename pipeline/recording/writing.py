@@ -77,7 +77,7 @@ class RunSeries:
     label : str
         Readable series name, e.g. ``"spool.spring_rate x1.5"`` or ``"base"``.
     timeseries : pandas.DataFrame
-        Spec §7 time series in SI units (needs ``time_s`` and the columns of :data:`SIGNALS`).
+        Time series in SI units (docs/model.md, "Outputs and metrics") (needs ``time_s`` and the columns of :data:`SIGNALS`).
     colour_key : float
         Position on the colour map in [0, 1], e.g. ``level_colour_key(level, n_levels)``.
     properties : Mapping[str, object] or None
@@ -342,7 +342,7 @@ def write_run_recording(
     label : str
         Readable series name, e.g. ``"spool.spring_rate x1.5"``.
     timeseries : pandas.DataFrame
-        Spec §7 time series in SI units.
+        Time series in SI units (docs/model.md, "Outputs and metrics").
     properties : Mapping[str, object] or None
         Run parameters and metrics; stored as recording property ``run`` and shown in the text
         panel (unit-suffixed keys in display units).
