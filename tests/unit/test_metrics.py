@@ -93,13 +93,13 @@ def test_reference_solver_develops_the_limit_cycle_of_an_unstable_design(pinned_
     Poiseuille law, on which this design is unstable from ~3000 rpm (a solver test: the pump is only
     the vehicle; with the default combined law it is stable up to 4000 rpm, model.stability).
     """
-    import model.solver as solver_module
+    import model.stops as stops_module
 
     pump = with_overrides(pinned_pump, {"spool.damping": 5.0, "valve.flow_law": "poiseuille"})
     scenario = Scenario(table([0.0, 9.0], [700.0, 3670.0]), 10.0)
     capped = simulate(pump, scenario, solver="reference")
     fast = simulate(pump, scenario, solver="fast")
-    monkeypatch.setattr(solver_module, "STABILITY_CAP", np.inf)
+    monkeypatch.setattr(stops_module, "STABILITY_CAP", np.inf)   # the rule both integrators use
     uncapped = simulate(pump, scenario, solver="reference")
     assert capped.metrics["oscillating"] and fast.metrics["oscillating"]
     assert not uncapped.metrics["oscillating"]
