@@ -75,8 +75,7 @@ from numba.extending import intrinsic
 from . import kernels, stops
 from .profiles import SpeedProfile
 from .solver import SAMPLE_FRACTIONS, SolverOptions, Trajectory, _atol, output_grid
-from .stops import (CRACK_CLOSE, CRACK_OPEN, FREE, HIT_LOWER, HIT_UPPER, LEAVE_LOWER, LEAVE_UPPER, LOWER, UPPER,
-                    Event, Status)
+from .stops import CRACK_CLOSE, CRACK_OPEN, FREE, LOWER, UPPER, Event, Status
 from .system import OperatingPoint, PumpSystem
 
 __all__ = ["integrate_fast", "operating_points", "DEFAULT_OPTIONS", "KERNELS_DIGEST"]

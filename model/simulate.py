@@ -16,9 +16,7 @@ from .steady import characteristic
 from .stops import HIT_LOWER, RING, SPOOL, Event, Status
 from .system import OUTPUT_UNITS, PumpSystem, output_frame
 
-__all__ = ["Scenario", "SimulationResult", "simulate", "SOLVERS", "OUTPUT_UNITS", "STATUS_NAMES"]
-
-STATUS_NAMES = {status: status.label for status in Status}
+__all__ = ["Scenario", "SimulationResult", "simulate", "SOLVERS", "OUTPUT_UNITS"]
 
 
 def _fast(system, profile, output_rate_hz, options):

@@ -17,8 +17,8 @@ import numpy as np
 
 from . import stops
 from .profiles import SpeedProfile
-from .stops import (CRACK_CLOSE, CRACK_OPEN, FREE, LOWER, RING, SPOOL, STABILITY_CAP, UPPER, Event, Status,
-                    settled_mode, transition_kind)
+from .stops import (CRACK_CLOSE, CRACK_OPEN, FREE, LOWER, RING, SPOOL, Event, Status, settled_mode,
+                    transition_kind)
 from .system import PumpSystem
 
 __all__ = ["SolverOptions", "Trajectory", "integrate", "output_grid", "SolverTimeout", "STATUS_OK", "STATUS_FAILED",

@@ -16,10 +16,10 @@ import numpy as np
 from . import kernels
 from .geometry import DisplacementTable
 from .params import Pump
+from .stops import release_margin
 
-__all__ = ["PumpSystem", "OperatingPoint", "SPOOL", "RING", "STATE_NAMES", "RELEASE_STROKES"]
+__all__ = ["PumpSystem", "OperatingPoint", "STATE_NAMES"]
 
-from .stops import RELEASE_STROKES, RING, SPOOL, release_margin  # noqa: E402  (the stop rules: model/stops.py)
 STATE_NAMES = ("spool_position_m", "spool_velocity_ms", "ring_position_m", "ring_velocity_ms")
 
 
