@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+import functools
 import math
 import re
 from dataclasses import dataclass, field
@@ -19,7 +20,7 @@ from typing import Any, Mapping
 
 import yaml
 
-__all__ = [
+__all__ = ["section_dict", 
     "ParameterError", "Geometry", "Oil", "Circuit", "Spool", "Valve", "Orifice", "Ring",
     "PerUnit", "Leakage", "Relief", "Chamber", "Gallery", "Pump", "FLOW_LAWS", "CD_MODELS", "pump_from_dict", "load_pump", "with_overrides",
     "get_value", "numeric_keys", "to_dict",
@@ -495,8 +496,10 @@ def did_you_mean(word: Any, options) -> str:
     return f" (did you mean {close[0]!r}?)" if close else ""
 
 
-def _section_fields(cls: type) -> list[str]:
-    return [f.name for f in dataclasses.fields(cls)]
+@functools.lru_cache(maxsize=None)
+def _section_fields(cls: type) -> tuple[str, ...]:
+    """The field names of a section class, in order."""
+    return tuple(f.name for f in dataclasses.fields(cls))
 
 
 def pump_from_dict(data: Mapping[str, Any], source: str | None = None) -> Pump:
@@ -657,18 +660,25 @@ def to_dict(pump: Pump) -> dict[str, Any]:
     left empty too): a pump that does not use them maps, and so hashes into run ids, as before.
     """
     out: dict[str, Any] = {"name": pump.name, "description": pump.description}
-    for name in SECTIONS:  # sections are flat: a shallow copy (dataclasses.asdict deep-copies, ~0.3 ms a pump)
-        section = getattr(pump, name)
-        values = {}
-        for f in dataclasses.fields(section):
-            value = getattr(section, f.name)
-            key = f"{name}.{f.name}"
-            if key in ADDED_DEFAULTS and value == ADDED_DEFAULTS[key]:
-                continue
-            values[f.name] = _plain(value)
-        if values or name not in _OPTIONAL_SECTIONS:
+    for name in SECTIONS:
+        values = section_dict(pump, name)
+        if values is not None:
             out[name] = values
     return out
+
+
+def section_dict(pump: Pump, name: str) -> dict[str, Any] | None:
+    """The mapping :func:`to_dict` gives section ``name`` of the pump, or None where it leaves the
+    section out (an optional section with nothing but its "off" values)."""
+    section = getattr(pump, name)
+    values = {}
+    for f in _section_fields(type(section)):  # sections are flat: a shallow copy (dataclasses.asdict deep-copies)
+        value = getattr(section, f)
+        key = f"{name}.{f}"
+        if key in ADDED_DEFAULTS and value == ADDED_DEFAULTS[key]:
+            continue
+        values[f] = _plain(value)
+    return values if values or name not in _OPTIONAL_SECTIONS else None
 
 
 def _plain(value: Any) -> Any:

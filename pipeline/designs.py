@@ -20,7 +20,7 @@ from typing import Any, Callable, Mapping
 import numpy as np
 
 from model import MODEL_VERSION
-from model.params import ParameterError, Pump, did_you_mean, to_dict, with_overrides
+from model.params import SECTIONS, ParameterError, Pump, did_you_mean, section_dict, to_dict, with_overrides
 
 __all__ = ["DesignError", "Factor", "Case", "RunCase", "Design", "DESIGNS", "check_design",
            "design_size", "expand", "resolve_cases", "run_id_for", "salib_problem"]
@@ -139,14 +139,34 @@ def _sample_cases(name: str, sample: np.ndarray, factors: list[Factor]) -> list[
             for i, row in enumerate(sample)]
 
 
+def latin_hypercube(d: int, n: int, scramble: bool, seed: int) -> np.ndarray:
+    """An n x d Latin hypercube on [0, 1)^d: one sample in each of the n strata of every axis.
+
+    The samples of ``scipy.stats.qmc.LatinHypercube(d, scramble=scramble, rng=seed).random(n)``
+    (strength 1, no optimization; SciPy 1.15-1.17), drawn here with numpy alone: importing
+    ``scipy.stats`` takes ~0.7 s, most of a study's start.  The generator is SciPy's: PCG64 on the
+    first child of ``SeedSequence(seed)`` (the engine spawns one from the generator it is given).
+    Each axis is a random permutation of the strata 1..n (one ``Generator.shuffle`` per axis, in
+    axis order), less a uniform offset in the stratum (``scramble``) or its centre; the uniforms
+    are drawn first, as SciPy draws them.  A study's cases therefore no longer depend on the SciPy
+    release installed; tests/unit/test_designs.py checks them against SciPy's samples.
+    """
+    rng = np.random.Generator(np.random.PCG64(np.random.SeedSequence(seed).spawn(1)[0]))
+    offsets = rng.uniform(size=(n, d)) if scramble else 0.5
+    perms = np.tile(np.arange(1, n + 1), (d, 1))
+    for i in range(d):
+        rng.shuffle(perms[i, :])
+    return (perms.T - offsets) / n
+
+
 def _qmc(engine_name: str, power_of_two: bool = False):
     def build(factors: list[Factor], options: dict, seed: int) -> list[Case]:
-        from scipy.stats import qmc
-
         d, n = len(factors), options["samples"]
         if engine_name == "latin_hypercube":
-            engine = qmc.LatinHypercube(d, scramble=options["scramble"], rng=seed)
-        elif engine_name == "sobol":
+            return _scaled_cases(engine_name, latin_hypercube(d, n, options["scramble"], seed), factors)
+        from scipy.stats import qmc   # ~0.7 s: only for the designs that need it
+
+        if engine_name == "sobol":
             engine = qmc.Sobol(d, scramble=options["scramble"], rng=seed)
         else:
             engine = qmc.Halton(d, scramble=options["scramble"], rng=seed)
@@ -332,6 +352,45 @@ def _pump_params(pump: Pump) -> dict[str, Any]:
     return params
 
 
+def _json(value: Any) -> str:
+    return json.dumps(value, sort_keys=True, separators=(",", ":"), allow_nan=False)
+
+
+class _RunIds:
+    """``run_id_for({"pump": _pump_params(pump), **context})`` of pumps derived from one base pump,
+    to the same digest, in a fraction of the time: the payload is the same JSON text put together
+    from pieces, and the pieces that do not change from run to run -- the context, and each
+    section the pump shares (the same object) with the base pump -- are encoded once.
+
+    The text is what ``json.dumps(..., sort_keys=True)`` writes: the keys of each object in
+    sorted order, ``"key":value`` joined by commas.
+    """
+
+    def __init__(self, base: Pump, context: Mapping[str, Any]):
+        self.base = base
+        self.context = {k: _json(v) for k, v in _canonical({**context, "model_version": MODEL_VERSION}).items()}
+        if "pump" in self.context:
+            raise ValueError("a run's context cannot have a 'pump' key")
+        self.names = sorted(SECTIONS)
+        self.shared = {name: self._section(base, name) for name in self.names}
+
+    @staticmethod
+    def _section(pump: Pump, name: str) -> str | None:
+        values = section_dict(pump, name)
+        return None if values is None else _json(_canonical(values))
+
+    def __call__(self, pump: Pump) -> str:
+        parts = []
+        for name in self.names:
+            same = getattr(pump, name) is getattr(self.base, name)
+            text = self.shared[name] if same else self._section(pump, name)
+            if text is not None:
+                parts.append(f"{json.dumps(name)}:{text}")
+        top = {**self.context, "pump": "{" + ",".join(parts) + "}"}
+        payload = "{" + ",".join(f"{json.dumps(k)}:{top[k]}" for k in sorted(top)) + "}"
+        return hashlib.sha256(payload.encode()).hexdigest()[:16]
+
+
 def resolve_cases(cases: list[Case], base_pump: Pump, context: Mapping[str, Any]) -> list[RunCase]:
     """Apply each case to the base pump and hash it with ``context`` (scenario, solver, ...).
 
@@ -339,6 +398,7 @@ def resolve_cases(cases: list[Case], base_pump: Pump, context: Mapping[str, Any]
     values) becomes an invalid case, run later as a failed row with the checker's message.
     """
     resolved = []
+    run_id = _RunIds(base_pump, context)
     for case in cases:
         try:
             pump = with_overrides(base_pump, case.values)
@@ -346,7 +406,7 @@ def resolve_cases(cases: list[Case], base_pump: Pump, context: Mapping[str, Any]
             inputs = {"pump": _pump_params(base_pump), "overrides": case.values, **context}
             resolved.append(RunCase(case, run_id_for(inputs), None, str(err)))
             continue
-        resolved.append(RunCase(case, run_id_for({"pump": _pump_params(pump), **context}), pump))
+        resolved.append(RunCase(case, run_id(pump), pump))
     return resolved
 
 

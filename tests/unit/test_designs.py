@@ -7,6 +7,7 @@ base level is among the levels (the base run is shared), full factorial prod(lev
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -98,6 +99,31 @@ def test_latin_hypercube_puts_one_sample_in_each_stratum():
         assert sorted(np.floor(u[:, j] * n).astype(int)) == list(range(n))
 
 
+@pytest.mark.parametrize("d, n, scramble, seed", [(1, 1, True, 0), (3, 25, True, 7), (6, 4000, True, 20240605),
+                                                   (8, 17, False, 3), (2, 2, False, 0), (12, 300, True, 2**40)])
+def test_latin_hypercube_draws_scipys_samples(d, n, scramble, seed):
+    # the numpy sampler (no scipy.stats import at a study's start) draws what scipy's engine does,
+    # to the bit, so that a study's cases -- and its run ids -- are those scipy would give
+    from scipy.stats import qmc
+
+    expected = qmc.LatinHypercube(d, scramble=scramble, rng=seed).random(n)
+    got = designs.latin_hypercube(d, n, scramble, seed)
+    assert got.shape == (n, d) and got.dtype == expected.dtype
+    assert np.array_equal(got, expected)
+
+
+def test_a_latin_hypercube_study_does_not_import_scipy_stats():
+    import subprocess
+    import sys
+
+    code = ("import sys; from pipeline.designs import Factor, check_design, expand; "
+            "f = [Factor('a', 1.0, bounds=(0.0, 2.0)), Factor('b', 1.0, bounds=(0.0, 2.0))]; "
+            "expand('latin_hypercube', check_design('latin_hypercube', {'samples': 9}, f), f, 1); "
+            "print('scipy.stats' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
+
+
 def test_saltelli_rows_are_analysable_by_salib():
     from SALib.analyze import sobol
 
@@ -168,6 +194,26 @@ def test_resolve_cases_hashes_the_resolved_pump_and_flags_invalid_combinations(d
     assert len({rc.run_id for rc in resolved}) == len(resolved)
     again = resolve_cases(cases("latin_hypercube", factors, seed=5, samples=40), pump, CONTEXT)
     assert [rc.run_id for rc in again] == [rc.run_id for rc in resolved]
+
+
+@pytest.mark.parametrize("pump_file, factors", [
+    ("reference.yaml", [ranged("spool.spring_rate", 3000.0, 5000.0), ranged("orifice.diameter", 1.0e-3, 1.4e-3),
+                        ranged("valve.hole_diameter", 2.0e-3, 3.0e-3), ranged("ring.precompression", 1e-3, 4e-3)]),
+    # an optional section that the base pump leaves out and the cases switch on (and off: 0 is "off")
+    ("reference.yaml", [ranged("leakage.slip_coefficient", 0.0, 1e-8)]),
+    ("reference_leakage.yaml", [ranged("leakage.slip_coefficient", 1e-9, 1e-8), ranged("relief.cracking_pressure", 4e5, 6e5)]),
+    ("reference_gallery.yaml", [ranged("gallery.volume", 1e-4, 1e-3), ranged("oil.kinematic_viscosity", 1e-5, 3e-5)]),
+])
+def test_run_ids_from_shared_sections_are_those_of_the_whole_pump(pump_file, factors):
+    # resolve_cases encodes the sections a case leaves as they are once; each id must still be
+    # the digest of the whole resolved pump (run_id_for), or resumed studies would run again
+    pump = load_pump(Path(__file__).resolve().parents[2] / "configs" / "pumps" / pump_file)
+    some = cases("latin_hypercube", factors, seed=11, samples=30)
+    some.append(designs.Case(len(some), "zero", {factors[0].key: 0.0}, {}, 0.0))
+    for rc in resolve_cases(some, pump, CONTEXT):
+        if rc.invalid:
+            continue
+        assert rc.run_id == run_id_for({"pump": designs._pump_params(rc.pump), **CONTEXT})
 
 
 def test_one_at_a_time_tags_split_multipliers_from_values():
