@@ -29,8 +29,9 @@ def batched(tasks: list[RunTask], jobs: int) -> list[tuple[RunTask, ...]]:
     size = 1
     if tasks[0].solver == "fast" or isinstance(tasks[0].scenario.profile, SteadySpeeds):
         size = max(1, min(MAX_BATCH, -(-len(tasks) // (4 * workers))))
-    # each worker's first batch is short, so the first results come at once
-    sizes = [max(1, size // 8)] * workers
+    # each worker's first batch is one run, so that the first result is stored the moment a
+    # worker is warm (~16 ms of work, not the ~0.13 s of eight dyno-cycle runs)
+    sizes = [1] * workers
     out, i = [], 0
     while i < len(tasks):
         n = sizes.pop(0) if sizes else size

@@ -123,7 +123,7 @@ def test_batches_cover_every_run_once_in_order_and_start_short():
     many = tasks(4000, "fast")
     groups = batched(many, 2)
     assert [t.i for g in groups for t in g] == list(range(4000))
-    assert [len(g) for g in groups[:3]] == [MAX_BATCH // 8, MAX_BATCH // 8, MAX_BATCH]   # a first result at once
+    assert [len(g) for g in groups[:3]] == [1, 1, MAX_BATCH]   # a first result at once
     assert max(len(g) for g in groups) == MAX_BATCH
     assert len(batched(tasks(40, "fast"), 2)[-1]) <= 5                   # ~4 batches a worker: even to the end
     assert {len(g) for g in batched(tasks(10, "reference"), 2)} == {1}   # seconds a run: one at a time
