@@ -143,7 +143,7 @@ def latin_hypercube(d: int, n: int, scramble: bool, seed: int) -> np.ndarray:
     """An n x d Latin hypercube on [0, 1)^d: one sample in each of the n strata of every axis.
 
     The samples of ``scipy.stats.qmc.LatinHypercube(d, scramble=scramble, rng=seed).random(n)``
-    (strength 1, no optimization; SciPy 1.15-1.17), drawn here with numpy alone: importing
+    (strength 1, no optimization; SciPy 1.17), drawn here with numpy alone: importing
     ``scipy.stats`` takes ~0.7 s, most of a study's start.  The generator is SciPy's: PCG64 on the
     first child of ``SeedSequence(seed)`` (the engine spawns one from the generator it is given).
     Each axis is a random permutation of the strata 1..n (one ``Generator.shuffle`` per axis, in
