@@ -1184,14 +1184,8 @@ def _segments(profile: SpeedProfile):
 
 
 def _constants(system: PumpSystem) -> kernels.Constants:
-    """The kernel constants as floats throughout (one compiled signature for every pump); kept on
-    the system while its constants are the same object (a steady run asks five times)."""
-    cached = getattr(system, "_float_constants", None)
-    if cached is not None and cached[0] is system.constants:
-        return cached[1]
-    kc = kernels.Constants(*(float(v) for v in system.constants))
-    system._float_constants = (system.constants, kc)
-    return kc
+    """The kernel constants as floats throughout (:attr:`PumpSystem.float_constants`)."""
+    return system.float_constants
 
 
 def operating_points(system: PumpSystem, engine_speed_rpm, states, temperature_c=None) -> OperatingPoint:

@@ -85,6 +85,7 @@ class PumpSystem:
         self.release_margin = np.array([release_margin(pump.spool.spring_rate, self.upper[0]),
                                         release_margin(pump.ring.spring_rate, self.upper[1])])
         self.constants = kernels.constants(pump, len(self.displacement.eccentricity_m), self.temperature_varies)
+        self._float_constants: tuple | None = None    # (constants, their float copy): float_constants
         self.table = [float(d) for d in self.displacement.displacement_m3]  # fast scalar indexing
         self.chamber = bool(pump.chamber.compressible)
         self.gallery = pump.gallery.volume is not None
@@ -92,6 +93,17 @@ class PumpSystem:
         # where P2 and P_g sit in the state vector (None: algebraic)
         self.p2_index = 4 if self.chamber else None
         self.pg_index = 4 + int(self.chamber) if self.gallery else None
+
+    @property
+    def float_constants(self) -> kernels.Constants:
+        """:attr:`constants` with every value a float, as the compiled kernels take them (one
+        compiled signature for every pump); built once per constants object (a steady run asks
+        five times, a dynamic run three)."""
+        cached = self._float_constants
+        if cached is None or cached[0] is not self.constants:
+            cached = (self.constants, kernels.Constants(*(float(v) for v in self.constants)))
+            self._float_constants = cached
+        return cached[1]
 
     def initial_state(self, engine_speed_rpm, temperature_c=None) -> np.ndarray:
         """At rest, spool shut, ring at maximum eccentricity; P2 (a state with the chamber on) at the
