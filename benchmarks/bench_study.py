@@ -82,6 +82,21 @@ def _hwm_kib(proc: psutil.Process) -> int | None:
     return None
 
 
+def _any_stored(folder: Path) -> bool:
+    """Whether a first run is stored: a batch file under its final name (written atomically), or a
+    per-run record (code before batch files).  Names only, so that the probe, polling every 20 ms
+    until then, neither imports pyarrow nor reads a file while the study starts on the same cores."""
+    for sub, prefix, suffix in (("timeseries", "batch-", ".parquet"), ("records", "", ".json")):
+        try:
+            with os.scandir(folder / sub) as it:
+                if any(e.name.startswith(prefix) and e.name.endswith(suffix) and not e.name.startswith(".")
+                       for e in it):
+                    return True
+        except OSError:
+            pass
+    return False
+
+
 def _count_done(folder: Path) -> int:
     """Runs stored so far: per-run records (code before batch files), or the runs of each batch
     file (read from its footer; files already counted are remembered)."""
@@ -130,10 +145,13 @@ def run_once(study: Path, out: Path, runs: int, jobs: int, rrd: bool, tree: Path
     milestones = [max(1, runs // 10), runs // 2, runs]
     last_done = 0
     while proc.poll() is None:
+        if first is None:
+            if _any_stored(folder):
+                first = time.perf_counter() - t0
+            else:
+                time.sleep(0.02)
+                continue
         done = _count_done(folder)
-        now = time.perf_counter()
-        if first is None and done >= 1:
-            first = now - t0
         try:
             workers = [p for p in parent.children(recursive=True) if "python" in p.name().lower()]
         except psutil.Error:
@@ -152,8 +170,7 @@ def run_once(study: Path, out: Path, runs: int, jobs: int, rrd: bool, tree: Path
                         pass
                 rss_at[m] = snap
         last_done = done
-        # the probe shares the 2 cores with the study: poll fast only until the first result
-        time.sleep(0.02 if first is None else 0.5)
+        time.sleep(0.5)       # the probe shares the cores with the study: it polled fast until the first result
     wall = time.perf_counter() - t0
     output = proc.stdout.read()
     done = _count_done(folder)
