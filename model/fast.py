@@ -1159,7 +1159,7 @@ def jacobian(system: PumpSystem, engine_speed_rpm: float, y, step) -> np.ndarray
     y = np.ascontiguousarray(y, dtype=float)
     if len(y) != system.n_states:
         raise ValueError(f"jacobian: a state of {len(y)} values for a system of {system.n_states} states")
-    return _jacobian(_constants(system), np.asarray(system.table, dtype=float), float(engine_speed_rpm), y,
+    return _jacobian(system.float_constants, np.asarray(system.table, dtype=float), float(engine_speed_rpm), y,
                      np.ascontiguousarray(step, dtype=float))
 
 
@@ -1167,7 +1167,7 @@ def equilibria(system: PumpSystem, speeds_rpm, xtol: float, rtol: float, maxiter
     """(x_s, x_r, found) at the static equilibrium of each speed, compiled (model.steady.equilibrium's
     root finds on the compiled kernels); ``found`` False where the Python path must decide."""
     speeds = np.ascontiguousarray(np.atleast_1d(np.asarray(speeds_rpm, dtype=float)))
-    x_s, x_r, status = _equilibria(_constants(system), np.asarray(system.table, dtype=float), speeds,
+    x_s, x_r, status = _equilibria(system.float_constants, np.asarray(system.table, dtype=float), speeds,
                                    float(system.upper[0]), float(system.upper[1]), float(xtol), float(rtol),
                                    int(maxiter))
     return x_s, x_r, status == _EQ_OK
@@ -1181,11 +1181,6 @@ def _segments(profile: SpeedProfile):
     keep = t[1:] > t[:-1]
     return (t[:-1][keep].copy(), t[1:][keep].copy(), n[:-1][keep].copy(), n[1:][keep].copy(),
             temp[:-1][keep].copy(), temp[1:][keep].copy())
-
-
-def _constants(system: PumpSystem) -> kernels.Constants:
-    """The kernel constants as floats throughout (:attr:`PumpSystem.float_constants`)."""
-    return system.float_constants
 
 
 def operating_points(system: PumpSystem, engine_speed_rpm, states, temperature_c=None) -> OperatingPoint:
@@ -1209,7 +1204,7 @@ def operating_points(system: PumpSystem, engine_speed_rpm, states, temperature_c
         raise ValueError("operating_points: the oil temperature varies; give temperature_c of each row")
     temps = np.array(np.broadcast_to(np.asarray(0.0 if temperature_c is None else temperature_c, dtype=float),
                                      (len(states),)))
-    r = _points(_constants(system), np.asarray(system.table, dtype=float), speed, states, temps)
+    r = _points(system.float_constants, np.asarray(system.table, dtype=float), speed, states, temps)
     qp, qc, qe, pg, p1, dpo, h, e, v, ratio, ql, qr, eta, nu, qf = r.T
     return OperatingPoint(engine_speed_rpm=speed, pump_flow_m3s=qp, engine_flow_m3s=qe, control_flow_m3s=qc,
                           gallery_pressure_pa=pg, outlet_pressure_pa=p1,
@@ -1240,7 +1235,7 @@ def integrate_fast(system: PumpSystem, profile: SpeedProfile, output_rate_hz: fl
     run = ((_run_chamber_gallery if system.chamber else _run_gallery) if system.gallery
            else (_run_chamber if system.chamber else _run))
     out, step_t, step_y, smp_t, smp_y, ev_t, ev_c, status, t_stop, nsteps, nfev = run(
-        _constants(system), np.asarray(system.table, dtype=float), seg_t0, seg_t1, seg_n0, seg_n1, seg_T0, seg_T1,
+        system.float_constants, np.asarray(system.table, dtype=float), seg_t0, seg_t1, seg_n0, seg_n1, seg_T0, seg_T1,
         grid, rtol,
         atol, typ, np.asarray(system.lower, dtype=float), np.asarray(system.upper, dtype=float),
         float(system.pump.spool.overlap), min(float(options.max_step_s), _MAX_STEP_S), wall,

@@ -68,7 +68,7 @@ def test_designs_bit_identical(reference_pump, design):
 def test_compiled_kernels_return_the_python_floats(reference_pump, design):
     """The premise of the bit identity: static forces, compiled and plain, agree exactly everywhere."""
     system = PumpSystem(with_overrides(reference_pump, DESIGNS[design]))
-    kc, table = fast._constants(system), np.asarray(system.table, dtype=float)
+    kc, table = system.float_constants, np.asarray(system.table, dtype=float)
     rng = np.random.default_rng(3)
     for n, x_s, x_r in zip(rng.uniform(0, 6000, 400), rng.uniform(0, system.upper[0], 400),
                            rng.uniform(0, system.upper[1], 400)):
