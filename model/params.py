@@ -20,10 +20,10 @@ from typing import Any, Mapping
 
 import yaml
 
-__all__ = ["section_dict", 
+__all__ = [
     "ParameterError", "Geometry", "Oil", "Circuit", "Spool", "Valve", "Orifice", "Ring",
     "PerUnit", "Leakage", "Relief", "Chamber", "Gallery", "Pump", "FLOW_LAWS", "CD_MODELS", "pump_from_dict", "load_pump", "with_overrides",
-    "get_value", "numeric_keys", "to_dict",
+    "get_value", "numeric_keys", "to_dict", "section_dict",
 ]
 
 FLOW_LAWS = ("poiseuille", "orifice", "combined")
