@@ -340,8 +340,15 @@ def _canonical(value: Any) -> Any:
 
 def run_id_for(inputs: Mapping[str, Any]) -> str:
     """Stable 16-hex-digit id of the resolved inputs of a run and the model version."""
-    payload = json.dumps(_canonical({**inputs, "model_version": MODEL_VERSION}), sort_keys=True,
-                         separators=(",", ":"), allow_nan=False)
+    return _digest(_json(_canonical({**inputs, "model_version": MODEL_VERSION})))
+
+
+def _json(value: Any) -> str:
+    """The canonical JSON text a run id digests (keys sorted, no spaces, no NaN)."""
+    return json.dumps(value, sort_keys=True, separators=(",", ":"), allow_nan=False)
+
+
+def _digest(payload: str) -> str:
     return hashlib.sha256(payload.encode()).hexdigest()[:16]
 
 
@@ -350,10 +357,6 @@ def _pump_params(pump: Pump) -> dict[str, Any]:
     params.pop("name", None)
     params.pop("description", None)   # names and prose do not change the physics
     return params
-
-
-def _json(value: Any) -> str:
-    return json.dumps(value, sort_keys=True, separators=(",", ":"), allow_nan=False)
 
 
 class _RunIds:
@@ -371,8 +374,8 @@ class _RunIds:
         self.context = {k: _json(v) for k, v in _canonical({**context, "model_version": MODEL_VERSION}).items()}
         if "pump" in self.context:
             raise ValueError("a run's context cannot have a 'pump' key")
-        self.names = sorted(SECTIONS)
-        self.shared = {name: self._section(base, name) for name in self.names}
+        self.keys = {name: json.dumps(name) for name in sorted(SECTIONS)}   # '"name"', in sorted order
+        self.shared = {name: self._section(base, name) for name in self.keys}
 
     @staticmethod
     def _section(pump: Pump, name: str) -> str | None:
@@ -381,14 +384,13 @@ class _RunIds:
 
     def __call__(self, pump: Pump) -> str:
         parts = []
-        for name in self.names:
+        for name, key in self.keys.items():
             same = getattr(pump, name) is getattr(self.base, name)
             text = self.shared[name] if same else self._section(pump, name)
             if text is not None:
-                parts.append(f"{json.dumps(name)}:{text}")
+                parts.append(f"{key}:{text}")
         top = {**self.context, "pump": "{" + ",".join(parts) + "}"}
-        payload = "{" + ",".join(f"{json.dumps(k)}:{top[k]}" for k in sorted(top)) + "}"
-        return hashlib.sha256(payload.encode()).hexdigest()[:16]
+        return _digest("{" + ",".join(f"{json.dumps(k)}:{top[k]}" for k in sorted(top)) + "}")
 
 
 def resolve_cases(cases: list[Case], base_pump: Pump, context: Mapping[str, Any]) -> list[RunCase]:
