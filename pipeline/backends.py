@@ -1,10 +1,16 @@
 """Where the runs execute: a loky process pool, a one-worker loky pool, a local Dask cluster or
-this process (:data:`BACKENDS`, chosen by :func:`outcomes`), and the workers started and warmed
-up early (:class:`Prestart`).
+this process (:data:`BACKENDS`, chosen by :func:`outcomes`), and the study's own worker pool,
+started and warmed up early (:class:`Prestart`), its workers forked from the study's process
+where that is safe (:func:`fork_safe`).
 """
 from __future__ import annotations
 
 import os
+import signal
+import sys
+import threading
+import time
+import warnings
 from typing import Any, Iterator
 
 from model.profiles import SteadySpeeds
@@ -12,9 +18,10 @@ from model.simulate import Scenario, simulate
 
 from .store import StudyLayout
 from .study import Study
+from .threads import ONE_THREAD_ENV
 from .worker import RunOutcome, RunTask, execute_batch, watch_owner
 
-__all__ = ["BACKENDS", "ONE_THREAD_ENV", "Prestart", "outcomes", "batched", "MAX_BATCH"]
+__all__ = ["BACKENDS", "ONE_THREAD_ENV", "Prestart", "outcomes", "batched", "fork_safe", "MAX_BATCH"]
 
 MAX_BATCH = 64          # runs of the fast solver a worker takes at a time (and stores in one file)
 
@@ -40,14 +47,6 @@ def batched(tasks: list[RunTask], jobs: int) -> list[tuple[RunTask, ...]]:
     return out
 
 
-# Every run executes in a worker process whose BLAS/OpenMP pools have one thread: OpenBLAS
-# results differ in the last bits with its thread count, the adaptive stepper amplifies that
-# (~1e-9 relative in the metrics), and results must not depend on --jobs or the machine.
-ONE_THREAD_ENV = {var: "1" for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
-                                       "BLIS_NUM_THREADS", "VECLIB_MAXIMUM_THREADS", "NUMEXPR_NUM_THREADS",
-                                       "NUMBA_NUM_THREADS")}
-
-
 def _loky(tasks: list[RunTask], jobs: int) -> Iterator[RunOutcome]:
     from joblib import Parallel, delayed, parallel_config
 
@@ -70,7 +69,43 @@ def _one_loky_worker(tasks: list[RunTask]) -> Iterator[RunOutcome]:
         for future in as_completed([executor.submit(execute_batch, b) for b in batched(tasks, 1)]):
             yield from future.result()
     finally:
-        executor.shutdown(wait=False, kill_workers=True)    # nothing left running after Ctrl-C
+        _stop(executor)         # nothing left running after Ctrl-C
+
+
+def _stop(executor: Any) -> None:
+    """Shut a loky pool down and kill its workers, and return once they are gone: none of them
+    writes anything after this (a run it was storing is lost whole: the writes are atomic).
+
+    The calls not sent to a worker yet are taken off the pool's queue first: loky's manager
+    thread would otherwise look them up after the shutdown dropped them (a KeyError traceback
+    on stderr, loky 3.4)."""
+    import queue
+    from multiprocessing.connection import wait
+
+    processes = list(executor._processes.values())
+    try:
+        while True:
+            executor._work_ids.get_nowait()
+    except queue.Empty:
+        pass
+    executor.shutdown(wait=False, kill_workers=True)
+    for process in processes:
+        try:
+            os.kill(process.pid, signal.SIGKILL)
+        except (OSError, TypeError):      # gone already; or never started (no pid)
+            pass
+    sentinels, deadline = [], time.monotonic() + 10.0
+    for process in processes:
+        try:
+            sentinels.append(process.sentinel)
+        except ValueError:              # never started
+            pass
+    while sentinels and time.monotonic() < deadline:
+        try:
+            ready = wait(sentinels, timeout=max(deadline - time.monotonic(), 0.0))
+        except (OSError, ValueError):    # a sentinel closed by the pool in between: that worker is gone
+            return
+        sentinels = [s for s in sentinels if s not in ready]
 
 
 def _dask(tasks: list[RunTask], jobs: int) -> Iterator[RunOutcome]:
@@ -107,52 +142,136 @@ def _warm_worker(pump: Any, solver: str, owner_pid: int | None = None) -> int:
     return os.getpid()
 
 
-class Prestart:
-    """loky workers started, and warmed up, while this process still expands and plans the study.
+# jemalloc's purging thread (pyarrow's allocator): jemalloc's fork handlers take every lock it has
+_FORK_SAFE_THREADS = frozenset({"jemalloc_bg_thd"})
+# native libraries whose state a forked child must not inherit (rerun's Rust threads and sinks)
+_FORK_UNSAFE_MODULES = ("rerun_bindings", "distributed", "torch")
 
-    A worker needs ~1 s to start, import pandas/pyarrow/numba and load the compiled solver; the
-    study's expansion (SciPy's samplers, one pump per case, run ids) takes about as long.  joblib
-    dispatches the warm-up tasks at once and keeps the workers for the next ``Parallel`` call
-    with the same settings, which is the run loop's.  Nothing starts for ``jobs`` 1 (its own
-    one-worker pool) or for other backends.
+
+def fork_safe() -> bool:
+    """Whether workers may be forked from this process, instead of started as fresh interpreters.
+
+    A forked worker inherits everything this process has imported (pandas, pyarrow: ~0.5 s of a
+    fresh worker's ~1.1 s start), but also every lock that another thread holds at that moment.
+    So only on Linux, with this thread the only one running -- Python's and the operating
+    system's, jemalloc's background thread apart -- which also means that no BLAS pool of more
+    than one thread was started (:mod:`pipeline.threads`), and with no library loaded whose
+    native state may not be forked.  ``vdop-doe run`` is in that state when it starts its
+    workers; a process that has done more (a test session, a notebook) gets fresh interpreters.
+    """
+    if not sys.platform.startswith("linux") or threading.active_count() != 1:
+        return False
+    if any(name in sys.modules for name in _FORK_UNSAFE_MODULES):
+        return False
+    own = str(threading.get_native_id())
+    try:
+        for tid in os.listdir("/proc/self/task"):
+            if tid != own:
+                with open(f"/proc/self/task/{tid}/comm") as fh:
+                    if fh.read().strip() not in _FORK_SAFE_THREADS:
+                        return False
+    except OSError:
+        return False
+    return True
+
+
+def _forked_worker_init() -> None:
+    """A forked worker drops the study process's SIGTERM handler: it ends on SIGTERM, as a fresh
+    worker does (the handler turns SIGTERM into an interruption of the study)."""
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
+def _pool(workers: int, forked: bool):
+    """loky's process pool of ``workers`` workers: forked from this process, or fresh
+    interpreters with one BLAS/OpenMP thread (:data:`ONE_THREAD_ENV`)."""
+    import multiprocessing
+
+    from joblib.externals.loky import ProcessPoolExecutor
+
+    if forked:      # loky forks all its workers on the first submit, before it starts a thread of its own
+        return ProcessPoolExecutor(max_workers=workers, context=multiprocessing.get_context("fork"),
+                                   initializer=_forked_worker_init)
+    return ProcessPoolExecutor(max_workers=workers, env=ONE_THREAD_ENV)
+
+
+class Prestart:
+    """The study's worker pool, started and warmed up while this process still expands and plans
+    the study; the run loop then uses the same workers (:func:`outcomes` with ``prestart``).
+
+    A worker needs ~1 s to start as a fresh interpreter (0.55 s importing pandas, pyarrow, numba
+    and the pipeline, ~0.5 s loading the compiled solver), about as long as the study's
+    expansion takes.  Forked from this process (:func:`fork_safe`), it has the imports already
+    and only loads numba and the solver.  Nothing starts for backends other than loky.
+    ``start`` says how the workers were started: "fork", "fresh", or None (none started).
     """
 
     def __init__(self, study: Study, jobs: int, backend: str):
-        self._pending = None
-        if backend != "loky" or jobs == 1:
+        self.executor, self.start, self._pending = None, None, None
+        if backend != "loky":
             return
-        from joblib import Parallel, delayed, parallel_config
-
         workers = jobs if jobs > 0 else (os.cpu_count() or 1)
-        with parallel_config(backend="loky", inner_max_num_threads=1):   # the run loop's settings
-            self._pending = Parallel(n_jobs=jobs, return_as="generator_unordered")(
-                delayed(_warm_worker)(study.pump, study.solver, os.getpid()) for _ in range(workers))
+        forked = fork_safe()
+        self.executor, self.start = _pool(workers, forked), "fork" if forked else "fresh"
+        with warnings.catch_warnings():     # the first submit forks; jemalloc's thread is fork-safe (above)
+            warnings.filterwarnings("ignore", message=r".*use of fork\(\) may lead to deadlocks",
+                                    category=DeprecationWarning)     # Python >= 3.12 counts every OS thread
+            self._pending = [self.executor.submit(_warm_worker, study.pump, study.solver, os.getpid())
+                             for _ in range(workers)]
+
+    @property
+    def workers(self) -> int:
+        return 0 if self.executor is None else self.executor._max_workers
 
     def wait(self) -> set[int]:
-        """Until every warm-up task is back (the run loop then gets the same, warm workers).
-
-        Returns the process ids that ran a warm-up (one worker may have taken several).  A
-        warm-up that failed (a worker that died, say) is ignored: the run loop starts fresh ones.
-        """
+        """Until every warm-up task is back; the process ids that ran one (a worker may have run
+        several).  A warm-up that failed (a worker that died, say) is left out: :func:`outcomes`
+        then starts a fresh pool."""
         pending, self._pending = self._pending, None
-        if pending is None:
-            return set()
-        try:
-            return set(pending)
-        except Exception:   # noqa: BLE001 - see above
-            return set()
+        pids = set()
+        for future in pending or ():
+            try:
+                pids.add(future.result())
+            except Exception:   # noqa: BLE001 - see above
+                pass
+        return pids
 
-    close = wait   # waiting is the clean way out: closing joblib's generator early races loky's queue
+    def usable(self) -> bool:
+        """Whether the pool can still take runs (no worker died, not closed)."""
+        return self.executor is not None and not self.executor._flags.broken and not self.executor._flags.shutdown
+
+    def close(self) -> None:
+        """Stop the workers now, whatever they do (the study is over, or interrupted)."""
+        self._pending = None
+        if self.executor is not None:
+            _stop(self.executor)
+
+
+def _on_pool(tasks: list[RunTask], jobs: int, prestart: Prestart) -> Iterator[RunOutcome]:
+    """The batches on the prestarted pool, in completion order.  Whatever ends the loop early (an
+    error, Ctrl-C) stops the workers first, so that none stores a run after the study's process
+    has rebuilt runs.parquet."""
+    from concurrent.futures import as_completed
+
+    try:
+        futures = [prestart.executor.submit(execute_batch, b) for b in batched(tasks, jobs)]
+        for future in as_completed(futures):
+            yield from future.result()
+    finally:
+        prestart.close()
 
 
 def outcomes(tasks: list[RunTask], jobs: int, backend: str, layout: StudyLayout | None = None,
-             scheduler: str | None = None, workers_write: bool = False) -> Iterator[RunOutcome]:
+             scheduler: str | None = None, workers_write: bool = False,
+             prestart: Prestart | None = None) -> Iterator[RunOutcome]:
     """The outcomes of ``tasks`` on ``backend`` (a key of :data:`BACKENDS`), in completion order;
-    "dask" on the cluster of ``scheduler`` (:func:`pipeline.cluster.outcomes`)."""
+    "dask" on the cluster of ``scheduler`` (:func:`pipeline.cluster.outcomes`); "loky" on the
+    workers of ``prestart`` while its pool is usable (it is closed at the end)."""
     if backend not in BACKENDS:
         raise ValueError(f"backend: got {backend!r}; allowed: {', '.join(BACKENDS)}")
     if not tasks:
         return iter(())
+    if backend == "loky" and prestart is not None and prestart.usable():
+        return _on_pool(tasks, jobs, prestart)
     if backend == "dask":
         from . import cluster
 

@@ -18,16 +18,20 @@ from enum import Enum
 from pathlib import Path
 from typing import Annotated, Optional
 
-import click
-import pandas as pd
-import typer
-from typer.core import TyperGroup
+from .threads import one_thread
 
-from . import store, texts
-from .planning import run_matrix, unique_cases
-from .runner import OverviewOptions, run_checked, summary_lines
-from .store import CorruptFileError, LockError, PathError
-from .study import MAX_RUNS, MAX_SAMPLES, Study, StudyError, load_study, parse_overrides
+one_thread()     # before numpy is loaded: the workers forked from this process inherit its BLAS pool
+
+import click  # noqa: E402 - after one_thread()
+import pandas as pd  # noqa: E402
+import typer  # noqa: E402
+from typer.core import TyperGroup  # noqa: E402
+
+from . import store, texts  # noqa: E402
+from .planning import run_matrix, unique_cases  # noqa: E402
+from .runner import OverviewOptions, run_checked, summary_lines  # noqa: E402
+from .store import CorruptFileError, LockError, PathError  # noqa: E402
+from .study import MAX_RUNS, MAX_SAMPLES, Study, StudyError, load_study, parse_overrides  # noqa: E402
 
 EXIT_OK, EXIT_FAILED_RUNS, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
 EXIT_ENVIRONMENT, EXIT_TERMINATED, EXIT_BUG = 3, 143, 70

@@ -72,8 +72,8 @@ def run_study(study: Study, layout: StudyLayout, *, jobs: int | None = None, for
 
     ``recordings`` False skips every .rrd; ``rrd_per_run`` None follows the study (default: per-run
     recordings when the study has <= RRD_PER_RUN_MAX runs); ``overview`` limits study.rrd;
-    ``prestart`` workers started earlier for this study (:class:`pipeline.backends.Prestart`;
-    :func:`run_checked` starts them before the study is expanded, and closes them whatever happens).  ``backend`` "dask": on the
+    ``prestart`` the study's worker pool, started earlier (:class:`pipeline.backends.Prestart`;
+    :func:`run_checked` starts it before the study is expanded); it is closed here.  ``backend`` "dask": on the
     cluster of ``scheduler`` (an address; None: a local cluster), whose workers send each run back
     for this process to store, or, with ``workers_write``, write into the folder themselves (it is
     then on a file system they share; :mod:`pipeline.cluster`).  KeyboardInterrupt is
@@ -111,15 +111,15 @@ def run_study(study: Study, layout: StudyLayout, *, jobs: int | None = None, for
         manifest = build_manifest(study, layout, started_at, argv, backend, jobs)
         if dask:
             manifest["execution"].update(scheduler=scheduler or "local", workers_write=workers_write)
+        elif backend == "loky":         # forked from this process, or fresh interpreters
+            manifest["execution"]["workers_start"] = prestart.start if prestart is not None and prestart.usable() else "fresh"
         if previous and previous.get("study") != store._jsonable(manifest["study"]):
             store.archive_manifest(layout, previous)        # another variant's manifest is kept too
         outcome.foreign = len(store.foreign_files(layout))
         store.write_manifest(layout, {**manifest, "complete": False})
         complete = False
         try:
-            if prestart is not None:
-                prestart.wait()
-            for result in outcomes(tasks, jobs, backend, layout, scheduler, workers_write):
+            for result in outcomes(tasks, jobs, backend, layout, scheduler, workers_write, prestart):
                 outcome.executed += 1
                 if meter:
                     meter.update(result)
@@ -127,6 +127,8 @@ def run_study(study: Study, layout: StudyLayout, *, jobs: int | None = None, for
         except KeyboardInterrupt:
             outcome.interrupted = True
         finally:
+            if prestart is not None:        # no worker stores a run once runs.parquet is being rebuilt
+                prestart.close()
             _finish(study, layout, cases, outcome, complete, manifest, t0)
         if complete and recordings:  # rebuilt every time: cheap (<= max_runs runs) and never stale
             outcome.notes.append(write_study_overview(study, layout, cases, outcome.table, overview))

@@ -5,6 +5,7 @@ starts no idle worker.  Every process a test starts is stopped by its pid.
 """
 from __future__ import annotations
 
+import json
 import signal
 import time
 
@@ -92,3 +93,28 @@ def test_jobs_above_the_number_of_runs_starts_no_idle_worker(doe, monkeypatch):
     monkeypatch.setattr(runner, "Prestart", Spy)
     doe.invoke("run", doe.write_study(), "--no-rrd", "--jobs", "8", rc=0)     # 3 runs
     assert asked == {"prestart": 3, "run loop": 3}
+
+
+def test_forked_workers_store_what_fresh_workers_store(doe):
+    """``vdop-doe run`` forks its workers from its own process (the manifest says so) unless that
+    process runs BLAS threads (a user's OPENBLAS_NUM_THREADS is kept): then they start as fresh
+    interpreters with one thread.  Both store the same runs, bit for bit."""
+    import subprocess
+    import sys
+
+    path = doe.write_study(factors={"spool.spring_rate": {"scale": [0.8, 1, 1.2]},
+                                    "ring.spring_rate": {"scale": [0.5, 2]}}, solver="fast")
+    env = {k: v for k, v in doe.cli_env().items() if k not in backends.ONE_THREAD_ENV}
+    folders = {}
+    for start, extra in (("fork", {}), ("fresh", {"OPENBLAS_NUM_THREADS": "4"})):
+        done = subprocess.run([sys.executable, "-m", "pipeline.cli", "run", str(path), "--no-rrd", "--jobs", "2",
+                               "--out", start], cwd=doe.tmp_path, env={**env, **extra}, capture_output=True,
+                              text=True, timeout=300)
+        assert done.returncode == 0, done.stdout + done.stderr
+        folders[start] = doe.tmp_path / start / "small"
+        manifest = json.loads((folders[start] / "manifest.json").read_text())
+        assert manifest["execution"]["workers_start"] == start
+    forked, fresh = folders["fork"], folders["fresh"]
+    pd.testing.assert_frame_equal(doe.comparable(pd.read_parquet(forked / "runs.parquet")),
+                                  doe.comparable(pd.read_parquet(fresh / "runs.parquet")), check_exact=True)
+    pd.testing.assert_frame_equal(doe.timeseries(forked), doe.timeseries(fresh), check_exact=True)

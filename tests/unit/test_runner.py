@@ -8,6 +8,7 @@ checks' messages for an impossible geometry.
 from __future__ import annotations
 
 import io
+import sys
 
 import numpy as np
 import pandas as pd
@@ -174,24 +175,70 @@ def test_measured_trace_gives_error_metrics(doe, small):
 # ----------------------------------------------------------------------------- prestart
 
 
-def test_prestarted_workers_are_the_ones_the_run_loop_gets(small):
-    """joblib keeps the loky workers for a later Parallel call with the same settings: the warm-up
-    is only worth it if the run loop's tasks land on the processes that warmed up."""
+def test_the_run_loop_runs_on_the_prestarted_workers(doe, small):
+    """The warm-up is only worth it if the run loop's batches go to the processes that warmed up:
+    every batch is submitted to the prestarted pool, whose workers are the warmed ones, and the
+    pool is closed when the study ends."""
     import os
 
-    from joblib import Parallel, delayed, parallel_config
+    prestart = backends.Prestart(small, 2, "loky")
+    warm = prestart.wait()
+    assert warm and os.getpid() not in warm and set(prestart.executor._processes) == warm
+    submitted = []
+    submit = prestart.executor.submit
 
-    warm = backends.Prestart(small, 2, "loky").wait()
-    assert warm and os.getpid() not in warm
-    with parallel_config(backend="loky", inner_max_num_threads=1):      # the run loop's settings
-        used = set(Parallel(n_jobs=2)(delayed(os.getpid)() for _ in range(8)))
-    assert used & warm
+    def spy(fn, *args):
+        submitted.append(fn)
+        return submit(fn, *args)
+
+    prestart.executor.submit = spy
+    layout = StudyLayout(doe.tmp_path / "out")
+    done = run_study(small, layout, jobs=2, recordings=False, progress=None, prestart=prestart)
+    assert done.executed == 3 and submitted == [worker.execute_batch] * 3     # a reference-solver run a batch
+    assert set(prestart.executor._processes) <= warm and not prestart.usable()     # the same workers, closed
+    manifest = store.read_manifest(layout)
+    assert manifest["execution"]["workers_start"] == prestart.start == ("fork" if backends.fork_safe() else "fresh")
 
 
 def test_prestart_only_for_a_loky_pool(small):
-    assert backends.Prestart(small, 1, "loky").wait() == set()        # --jobs 1: its own one-worker pool
+    one = backends.Prestart(small, 1, "loky")
+    assert len(one.wait()) == 1 and one.workers == 1        # --jobs 1: one warm worker too
+    one.close()
     assert backends.Prestart(small, 2, "inline").wait() == set()
     assert backends.Prestart(small, 2, "dask").wait() == set()
+
+
+def test_workers_are_not_forked_from_a_process_with_other_threads(monkeypatch):
+    """A lock another thread holds at the fork stays locked in the child: any other thread, or a
+    library whose native state must not be forked, means fresh interpreters."""
+    import threading
+
+    stop = threading.Event()
+    other = threading.Thread(target=stop.wait, daemon=True)
+    other.start()
+    try:
+        assert not backends.fork_safe()
+    finally:
+        stop.set()
+        other.join()
+    monkeypatch.setitem(sys.modules, "rerun_bindings", object())
+    assert not backends.fork_safe()
+
+
+def test_the_cli_process_may_fork_its_workers():
+    """``vdop-doe`` asks for one BLAS thread before numpy loads (pipeline.threads), so once the CLI
+    is imported this process runs no thread but jemalloc's: its workers can be forked.  A user's
+    own OPENBLAS_NUM_THREADS is kept, and then the BLAS pool's threads rule forking out."""
+    import os
+    import subprocess
+
+    code = "import pipeline.cli, pipeline.backends as b; print(b.fork_safe())"
+    env = {k: v for k, v in os.environ.items() if k not in backends.ONE_THREAD_ENV}
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True)
+    assert run.stdout.strip() == "True", run.stderr
+    env["OPENBLAS_NUM_THREADS"] = "4"
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True)
+    assert run.stdout.strip() == "False", run.stderr
 
 
 def test_a_finished_study_is_recognised_and_a_warm_up_is_closed(doe, small):
