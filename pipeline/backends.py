@@ -128,15 +128,16 @@ BACKENDS = {"loky": _loky, "dask": _dask, "inline": _inline}
 def _warm_worker(pump: Any, solver: str, owner_pid: int | None = None) -> int:
     """What a worker loads before its first run: the imports, and the solver's compiled code.
 
-    A 50 ms constant-speed run of the study's base pump; its result is thrown away, and a
-    failure here only means that the first real run pays the loading instead.  The worker
+    A 50 ms constant-speed run of the study's base pump, with a wall-time limit (the compiled
+    solver's clock callback is compiled on its first call, ~0.1 s); its result is thrown away,
+    and a failure here only means that the first real run pays the loading instead.  The worker
     watches the study's process from now on (:func:`watch_owner`).
     """
     from model.profiles import table
 
     watch_owner(owner_pid)
     try:
-        simulate(pump, Scenario(table([0.0, 0.05], [1000.0, 1000.0]), 100.0), solver=solver)
+        simulate(pump, Scenario(table([0.0, 0.05], [1000.0, 1000.0]), 100.0), solver=solver, wall_time_limit_s=60.0)
     except Exception:   # noqa: BLE001 - the real runs report whatever this was
         pass
     return os.getpid()
