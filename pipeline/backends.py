@@ -125,21 +125,26 @@ def _inline(tasks: list[RunTask], jobs: int) -> Iterator[RunOutcome]:
 BACKENDS = {"loky": _loky, "dask": _dask, "inline": _inline}
 
 
-def _warm_worker(pump: Any, solver: str, owner_pid: int | None = None) -> int:
+def _warm_worker(pump: Any, solver: str, owner_pid: int | None = None, after_go: bool = False) -> int:
     """What a worker loads before its first run: the imports, and the solver's compiled code.
 
     A 50 ms constant-speed run of the study's base pump, with a wall-time limit (the compiled
     solver's clock callback is compiled on its first call, ~0.1 s); its result is thrown away,
     and a failure here only means that the first real run pays the loading instead.  The worker
-    watches the study's process from now on (:func:`watch_owner`).
+    watches the study's process from now on (:func:`watch_owner`).  ``after_go``: a forked
+    worker waits for its pool's go signal first (:class:`Prestart`).
     """
     from model.profiles import table
 
     watch_owner(owner_pid)
+    if after_go and _GO:
+        _GO[0].wait(_GO_WAIT_S)
     try:
         simulate(pump, Scenario(table([0.0, 0.05], [1000.0, 1000.0]), 100.0), solver=solver, wall_time_limit_s=60.0)
     except Exception:   # noqa: BLE001 - the real runs report whatever this was
         pass
+    if _GO:
+        _GO[0].set()
     return os.getpid()
 
 
@@ -176,23 +181,39 @@ def fork_safe() -> bool:
     return True
 
 
-def _forked_worker_init() -> None:
-    """A forked worker drops the study process's SIGTERM handler: it ends on SIGTERM, as a fresh
-    worker does (the handler turns SIGTERM into an interruption of the study)."""
+_GO: list[Any] = []     # in a forked worker: its pool's go signal (a multiprocessing Event)
+_GO_WAIT_S = 30.0       # a worker waits for it at most this long
+
+
+def _forked_worker_init(go: Any) -> None:
+    """A forked worker drops the study process's SIGTERM handler -- it ends on SIGTERM, as a
+    fresh worker does (the handler turns SIGTERM into an interruption of the study) -- and keeps
+    its pool's go signal."""
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    _GO[:] = [go]
 
 
-def _pool(workers: int, forked: bool):
-    """loky's process pool of ``workers`` workers: forked from this process, or fresh
-    interpreters with one BLAS/OpenMP thread (:data:`ONE_THREAD_ENV`)."""
+def _pool(workers: int, forked: bool) -> tuple[Any, Any]:
+    """loky's process pool of ``workers`` workers, and its go signal (None for fresh workers):
+    forked from this process, or fresh interpreters with one BLAS/OpenMP thread
+    (:data:`ONE_THREAD_ENV`)."""
     import multiprocessing
 
     from joblib.externals.loky import ProcessPoolExecutor
 
     if forked:      # loky forks all its workers on the first submit, before it starts a thread of its own
-        return ProcessPoolExecutor(max_workers=workers, context=multiprocessing.get_context("fork"),
-                                   initializer=_forked_worker_init)
-    return ProcessPoolExecutor(max_workers=workers, env=ONE_THREAD_ENV)
+        context = multiprocessing.get_context("fork")
+        go = context.Event()
+        return ProcessPoolExecutor(max_workers=workers, context=context, initializer=_forked_worker_init,
+                                   initargs=(go,)), go
+    return ProcessPoolExecutor(max_workers=workers, env=ONE_THREAD_ENV), None
+
+
+def _cores() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1
 
 
 class Prestart:
@@ -202,22 +223,32 @@ class Prestart:
     A worker needs ~1 s to start as a fresh interpreter (0.55 s importing pandas, pyarrow, numba
     and the pipeline, ~0.5 s loading the compiled solver), about as long as the study's
     expansion takes.  Forked from this process (:func:`fork_safe`), it has the imports already
-    and only loads numba and the solver.  Nothing starts for backends other than loky.
+    and only loads numba and the solver (~0.85 s of CPU).  Forked workers warm up staggered when
+    they and this process are more than the cores: one core is left to this process's
+    expansion, and the workers beyond the others wait until it is done or until a worker is
+    warm (the go signal), so that the first worker is warm as soon as it can be instead of all
+    of them late.  Nothing starts for backends other than loky.
     ``start`` says how the workers were started: "fork", "fresh", or None (none started).
     """
 
     def __init__(self, study: Study, jobs: int, backend: str):
-        self.executor, self.start, self._pending = None, None, None
+        self.executor, self.start, self._pending, self._go = None, None, None, None
         if backend != "loky":
             return
         workers = jobs if jobs > 0 else (os.cpu_count() or 1)
         forked = fork_safe()
-        self.executor, self.start = _pool(workers, forked), "fork" if forked else "fresh"
+        (self.executor, self._go), self.start = _pool(workers, forked), "fork" if forked else "fresh"
+        at_once = max(1, _cores() - 1) if forked else workers
         with warnings.catch_warnings():     # the first submit forks; jemalloc's thread is fork-safe (above)
             warnings.filterwarnings("ignore", message=r".*use of fork\(\) may lead to deadlocks",
                                     category=DeprecationWarning)     # Python >= 3.12 counts every OS thread
-            self._pending = [self.executor.submit(_warm_worker, study.pump, study.solver, os.getpid())
-                             for _ in range(workers)]
+            self._pending = [self.executor.submit(_warm_worker, study.pump, study.solver, os.getpid(), i >= at_once)
+                             for i in range(workers)]
+
+    def go(self) -> None:
+        """Let every worker warm up now (this process is done with the expansion)."""
+        if self._go is not None:
+            self._go.set()
 
     @property
     def workers(self) -> int:
@@ -243,6 +274,7 @@ class Prestart:
     def close(self) -> None:
         """Stop the workers now, whatever they do (the study is over, or interrupted)."""
         self._pending = None
+        self.go()
         if self.executor is not None:
             _stop(self.executor)
 
@@ -255,6 +287,7 @@ def _on_pool(tasks: list[RunTask], jobs: int, prestart: Prestart) -> Iterator[Ru
 
     try:
         futures = [prestart.executor.submit(execute_batch, b) for b in batched(tasks, jobs)]
+        prestart.go()
         for future in as_completed(futures):
             yield from future.result()
     finally:

@@ -262,3 +262,23 @@ def test_the_manifest_lists_the_compiler_versions(doe, small):
     run_study(small, layout, jobs=1, backend="inline", recordings=False, progress=None)
     versions = store.read_manifest(layout)["versions"]
     assert versions["numba"] == metadata.version("numba") and versions["llvmlite"] == metadata.version("llvmlite")
+
+
+def test_a_staggered_warm_up_waits_for_the_go_signal_and_passes_it_on(small, monkeypatch):
+    """A forked worker beyond the cores left free warms up only once the study's process is done
+    expanding or another worker is warm (the go signal); a warm worker gives the signal."""
+    import threading
+
+    go = threading.Event()
+    monkeypatch.setattr(backends, "_GO", [go])
+    done = []
+    late = threading.Thread(target=lambda: done.append(backends._warm_worker(small.pump, small.solver, None, True)))
+    late.start()
+    late.join(0.5)
+    assert late.is_alive() and not done                    # waiting for the signal
+    go.set()
+    late.join(60)
+    assert done and not late.is_alive()
+    go.clear()
+    backends._warm_worker(small.pump, small.solver, None, False)  # not staggered: starts at once ...
+    assert go.is_set()                                             # ... and, warm, lets the others go
