@@ -196,7 +196,8 @@ def report(label: str, res: dict, runs: int) -> None:
     biggest = sorted(res["peak_mib"].items(), key=lambda kv: -kv[1])
     print("   peak RSS per process (VmHWM): " + ", ".join(f"{mib:.0f} MiB" for _, mib in biggest[:6]))
     for m, snap in sorted(res["rss_at"].items()):
-        print(f"   RSS after {m:5d} runs: " + ", ".join(f"{v:.0f} MiB" for v in sorted(snap.values(), reverse=True)))
+        print(f"   RSS after {m:5d} runs: " + (", ".join(f"{v:.0f} MiB" for v in sorted(snap.values(), reverse=True))
+                                              or "(the workers had ended)"))
     print(f"   output: {res['parquet_mib']:.1f} MiB Parquet, {res['rrd_mib']:.1f} MiB .rrd; "
           f"{res['run_mb']:.3f} MB and {res['files_per_run']:.3f} files per run (records, series, recordings)")
     print("   " + "\n   ".join(res["output"].strip().splitlines()[-3:]))
