@@ -21,7 +21,7 @@ from .study import Study
 from .threads import ONE_THREAD_ENV
 from .worker import RunOutcome, RunTask, execute_batch, watch_owner
 
-__all__ = ["BACKENDS", "ONE_THREAD_ENV", "Prestart", "outcomes", "batched", "fork_safe", "MAX_BATCH"]
+__all__ = ["BACKENDS", "Prestart", "outcomes", "batched", "fork_safe", "workers_start", "MAX_BATCH"]
 
 MAX_BATCH = 64          # runs of the fast solver a worker takes at a time (and stores in one file)
 
@@ -60,16 +60,24 @@ def _loky(tasks: list[RunTask], jobs: int) -> Iterator[RunOutcome]:
 
 
 def _one_loky_worker(tasks: list[RunTask]) -> Iterator[RunOutcome]:
+    """A one-worker pool of its own (not joblib's reusable one), stopped at the end."""
+    executor, _ = _pool(1, forked=False)
+    return _on_executor(executor, tasks, 1, lambda: None, lambda: _stop(executor))
+
+
+def _on_executor(executor: Any, tasks: list[RunTask], jobs: int, submitted: Any, stop: Any) -> Iterator[RunOutcome]:
+    """The batches on a pool of our own, in completion order; ``submitted()`` once they are all
+    submitted.  Whatever ends the loop (its end, an error, Ctrl-C) calls ``stop()``, which stops
+    the workers, so that none stores a run after the study's process has rebuilt runs.parquet."""
     from concurrent.futures import as_completed
 
-    from joblib.externals.loky import ProcessPoolExecutor   # its own pool, not joblib's reusable one
-
-    executor = ProcessPoolExecutor(max_workers=1, env=ONE_THREAD_ENV)
     try:
-        for future in as_completed([executor.submit(execute_batch, b) for b in batched(tasks, 1)]):
+        futures = [executor.submit(execute_batch, b) for b in batched(tasks, jobs)]
+        submitted()
+        for future in as_completed(futures):
             yield from future.result()
     finally:
-        _stop(executor)         # nothing left running after Ctrl-C
+        stop()
 
 
 def _stop(executor: Any) -> None:
@@ -151,7 +159,7 @@ def _warm_worker(pump: Any, solver: str, owner_pid: int | None = None, after_go:
 # jemalloc's purging thread (pyarrow's allocator): jemalloc's fork handlers take every lock it has
 _FORK_SAFE_THREADS = frozenset({"jemalloc_bg_thd"})
 # native libraries whose state a forked child must not inherit (rerun's Rust threads and sinks)
-_FORK_UNSAFE_MODULES = ("rerun_bindings", "distributed", "torch")
+_FORK_UNSAFE_MODULES = ("rerun_bindings", "distributed")
 
 
 def fork_safe() -> bool:
@@ -196,7 +204,7 @@ def _forked_worker_init(go: Any) -> None:
 def _pool(workers: int, forked: bool) -> tuple[Any, Any]:
     """loky's process pool of ``workers`` workers, and its go signal (None for fresh workers):
     forked from this process, or fresh interpreters with one BLAS/OpenMP thread
-    (:data:`ONE_THREAD_ENV`)."""
+    (:data:`pipeline.threads.ONE_THREAD_ENV`)."""
     import multiprocessing
 
     from joblib.externals.loky import ProcessPoolExecutor
@@ -280,18 +288,22 @@ class Prestart:
 
 
 def _on_pool(tasks: list[RunTask], jobs: int, prestart: Prestart) -> Iterator[RunOutcome]:
-    """The batches on the prestarted pool, in completion order.  Whatever ends the loop early (an
-    error, Ctrl-C) stops the workers first, so that none stores a run after the study's process
-    has rebuilt runs.parquet."""
-    from concurrent.futures import as_completed
+    """The batches on the prestarted pool; the staggered workers go once they are submitted, and
+    the pool is closed at the end (:func:`_on_executor`)."""
+    return _on_executor(prestart.executor, tasks, jobs, prestart.go, prestart.close)
 
-    try:
-        futures = [prestart.executor.submit(execute_batch, b) for b in batched(tasks, jobs)]
-        prestart.go()
-        for future in as_completed(futures):
-            yield from future.result()
-    finally:
-        prestart.close()
+
+def _prestarted(backend: str, prestart: Prestart | None) -> bool:
+    """Whether :func:`outcomes` runs on the prestarted pool."""
+    return backend == "loky" and prestart is not None and prestart.usable()
+
+
+def workers_start(backend: str, prestart: Prestart | None) -> str | None:
+    """How the workers of a study on ``backend`` start: "fork" or "fresh" for loky (the manifest's
+    ``execution.workers_start``), None for the other backends."""
+    if backend != "loky":
+        return None
+    return prestart.start if _prestarted(backend, prestart) else "fresh"
 
 
 def outcomes(tasks: list[RunTask], jobs: int, backend: str, layout: StudyLayout | None = None,
@@ -304,7 +316,7 @@ def outcomes(tasks: list[RunTask], jobs: int, backend: str, layout: StudyLayout 
         raise ValueError(f"backend: got {backend!r}; allowed: {', '.join(BACKENDS)}")
     if not tasks:
         return iter(())
-    if backend == "loky" and prestart is not None and prestart.usable():
+    if _prestarted(backend, prestart):
         return _on_pool(tasks, jobs, prestart)
     if backend == "dask":
         from . import cluster

@@ -39,7 +39,8 @@ from urllib.parse import urlparse
 import pandas as pd
 
 from . import batches, store
-from .backends import ONE_THREAD_ENV, batched
+from .backends import batched
+from .threads import ONE_THREAD_ENV
 from .worker import (Computed, RunOutcome, RunTask, VersionMismatch, compute_batch, execute_batch, installed_versions,
                      store_computed, version_mismatch_text)
 from .store import StudyLayout

@@ -22,7 +22,7 @@ from model.params import get_value
 from model.profiles import SteadySpeeds
 
 from . import store
-from .backends import Prestart, outcomes
+from .backends import Prestart, outcomes, workers_start
 from .designs import RunCase
 from .manifest import build_manifest, utc_now
 from .planning import design_table, plan, probably_complete, unique_cases, workers_for
@@ -111,8 +111,9 @@ def run_study(study: Study, layout: StudyLayout, *, jobs: int | None = None, for
         manifest = build_manifest(study, layout, started_at, argv, backend, jobs)
         if dask:
             manifest["execution"].update(scheduler=scheduler or "local", workers_write=workers_write)
-        elif backend == "loky":         # forked from this process, or fresh interpreters
-            manifest["execution"]["workers_start"] = prestart.start if prestart is not None and prestart.usable() else "fresh"
+        start = workers_start(backend, prestart)    # loky: forked from this process, or fresh interpreters
+        if start:
+            manifest["execution"]["workers_start"] = start
         if previous and previous.get("study") != store._jsonable(manifest["study"]):
             store.archive_manifest(layout, previous)        # another variant's manifest is kept too
         outcome.foreign = len(store.foreign_files(layout))

@@ -21,7 +21,7 @@ import pandas as pd
 import pytest
 
 from pipeline import store
-from pipeline.backends import ONE_THREAD_ENV
+from pipeline.threads import ONE_THREAD_ENV
 
 distributed = pytest.importorskip("distributed")
 

@@ -14,6 +14,7 @@ import psutil
 import pytest
 
 from pipeline import backends, runner
+from pipeline.threads import ONE_THREAD_ENV
 
 # 8 runs of a four-step speed profile (~0.3 s each): long enough to stop the study mid-way
 FACTORS = {"spool.spring_rate": {"scale": [0.8, 0.9, 1, 1.1, 1.2]}, "ring.spring_rate": {"scale": [0.5, 1, 1.5, 2]}}
@@ -104,7 +105,7 @@ def test_forked_workers_store_what_fresh_workers_store(doe):
 
     path = doe.write_study(factors={"spool.spring_rate": {"scale": [0.8, 1, 1.2]},
                                     "ring.spring_rate": {"scale": [0.5, 2]}}, solver="fast")
-    env = {k: v for k, v in doe.cli_env().items() if k not in backends.ONE_THREAD_ENV}
+    env = {k: v for k, v in doe.cli_env().items() if k not in ONE_THREAD_ENV}
     folders = {}
     for start, extra in (("fork", {}), ("fresh", {"OPENBLAS_NUM_THREADS": "4"})):
         done = subprocess.run([sys.executable, "-m", "pipeline.cli", "run", str(path), "--no-rrd", "--jobs", "2",

@@ -21,6 +21,7 @@ from pipeline.planning import plan
 from pipeline.runner import run_study
 from pipeline.store import StudyLayout
 from pipeline.study import load_study
+from pipeline.threads import ONE_THREAD_ENV
 from pipeline.worker import RunTask, execute
 
 
@@ -233,7 +234,7 @@ def test_the_cli_process_may_fork_its_workers():
     import subprocess
 
     code = "import pipeline.cli, pipeline.backends as b; print(b.fork_safe())"
-    env = {k: v for k, v in os.environ.items() if k not in backends.ONE_THREAD_ENV}
+    env = {k: v for k, v in os.environ.items() if k not in ONE_THREAD_ENV}
     run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True)
     assert run.stdout.strip() == "True", run.stderr
     env["OPENBLAS_NUM_THREADS"] = "4"
