@@ -152,10 +152,7 @@ def run_once(study: Path, out: Path, runs: int, jobs: int, rrd: bool, tree: Path
                 time.sleep(0.02)
                 continue
         done = _count_done(folder)
-        try:
-            workers = [p for p in parent.children(recursive=True) if "python" in p.name().lower()]
-        except psutil.Error:
-            workers = []
+        workers = _workers(parent)
         for w in workers:
             hwm = _hwm_kib(w)
             if hwm:
@@ -184,6 +181,23 @@ def run_once(study: Path, out: Path, runs: int, jobs: int, rrd: bool, tree: Path
             "files_per_run": len(run_files) / max(runs, 1)}
 
 
+def _workers(parent: psutil.Process) -> list[psutil.Process]:
+    """The study's worker processes: its Python descendants but the resource trackers and the
+    zygote (the forkserver the workers are forked from, pipeline.zygote: a direct child)."""
+    try:
+        found = []
+        for p in parent.children(recursive=True):
+            if "python" not in p.name().lower():
+                continue
+            cmd = " ".join(p.cmdline())
+            if "resource_tracker" in cmd or ("forkserver" in cmd and p.ppid() == parent.pid):
+                continue
+            found.append(p)
+        return found
+    except psutil.Error:
+        return []
+
+
 def report(label: str, res: dict, runs: int) -> None:
     print(f"\n== {label}")
     if res["rc"] != 0 or res["done"] != runs:
@@ -194,7 +208,7 @@ def report(label: str, res: dict, runs: int) -> None:
           f"{steady:.1f} runs/s after the first result")
     print(f"   time to first result: {res['first_s']:.2f} s")
     biggest = sorted(res["peak_mib"].items(), key=lambda kv: -kv[1])
-    print("   peak RSS per process (VmHWM): " + ", ".join(f"{mib:.0f} MiB" for _, mib in biggest[:6]))
+    print("   peak RSS per worker (VmHWM): " + ", ".join(f"{mib:.0f} MiB" for _, mib in biggest[:6]))
     for m, snap in sorted(res["rss_at"].items()):
         print(f"   RSS after {m:5d} runs: " + (", ".join(f"{v:.0f} MiB" for v in sorted(snap.values(), reverse=True))
                                               or "(the workers had ended)"))

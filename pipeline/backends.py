@@ -18,6 +18,7 @@ from model.simulate import Scenario, simulate
 
 from .store import StudyLayout
 from .study import Study
+from . import zygote
 from .threads import ONE_THREAD_ENV
 from .worker import RunOutcome, RunTask, execute_batch, watch_owner
 
@@ -61,7 +62,7 @@ def _loky(tasks: list[RunTask], jobs: int) -> Iterator[RunOutcome]:
 
 def _one_loky_worker(tasks: list[RunTask]) -> Iterator[RunOutcome]:
     """A one-worker pool of its own (not joblib's reusable one), stopped at the end."""
-    executor, _ = _pool(1, forked=False)
+    executor, _, _ = _pool(1, "fresh")
     return _on_executor(executor, tasks, 1, lambda: None, lambda: _stop(executor))
 
 
@@ -201,20 +202,26 @@ def _forked_worker_init(go: Any) -> None:
     _GO[:] = [go]
 
 
-def _pool(workers: int, forked: bool) -> tuple[Any, Any]:
-    """loky's process pool of ``workers`` workers, and its go signal (None for fresh workers):
-    forked from this process, or fresh interpreters with one BLAS/OpenMP thread
-    (:data:`pipeline.threads.ONE_THREAD_ENV`)."""
+def _pool(workers: int, start: str) -> tuple[Any, Any, str]:
+    """loky's process pool of ``workers`` workers, its go signal (None but for "fork") and how
+    its workers start (``start``, or "fresh" where that is not possible): forked from the zygote
+    ("zygote", :mod:`pipeline.zygote`), from this process ("fork"), or as fresh interpreters
+    with one BLAS/OpenMP thread ("fresh", :data:`pipeline.threads.ONE_THREAD_ENV`)."""
     import multiprocessing
 
     from joblib.externals.loky import ProcessPoolExecutor
 
-    if forked:      # loky forks all its workers on the first submit, before it starts a thread of its own
+    if start == "zygote":
+        context = zygote.context()
+        if context is not None:
+            return ProcessPoolExecutor(max_workers=workers, context=context), None, "zygote"
+        start = "fresh"
+    if start == "fork":     # loky forks all its workers on the first submit, before it starts a thread of its own
         context = multiprocessing.get_context("fork")
         go = context.Event()
         return ProcessPoolExecutor(max_workers=workers, context=context, initializer=_forked_worker_init,
-                                   initargs=(go,)), go
-    return ProcessPoolExecutor(max_workers=workers, env=ONE_THREAD_ENV), None
+                                   initargs=(go,)), go, "fork"
+    return ProcessPoolExecutor(max_workers=workers, env=ONE_THREAD_ENV), None, "fresh"
 
 
 def _cores() -> int:
@@ -230,28 +237,45 @@ class Prestart:
 
     A worker needs ~1 s to start as a fresh interpreter (0.55 s importing pandas, pyarrow, numba
     and the pipeline, ~0.5 s loading the compiled solver), about as long as the study's
-    expansion takes.  Forked from this process (:func:`fork_safe`), it has the imports already
-    and only loads numba and the solver (~0.85 s of CPU).  Forked workers warm up staggered when
-    they and this process are more than the cores: one core is left to this process's
-    expansion, and the workers beyond the others wait until it is done or until a worker is
-    warm (the go signal), so that the first worker is warm as soon as it can be instead of all
-    of them late.  Nothing starts for backends other than loky.
-    ``start`` says how the workers were started: "fork", "fresh", or None (none started).
+    expansion takes.  Where ``vdop-doe run`` started the zygote (:mod:`pipeline.zygote`), the
+    workers are forked from it: it has loaded all that on another core while this process
+    imported and expanded, so they are warm at once (the pool's first submit waits until the
+    zygote is ready, so the warm-ups are submitted from a thread of their own).  Otherwise,
+    forked from this process (:func:`fork_safe`), a worker has the imports already and only
+    loads numba and the solver (~0.85 s of CPU); such workers warm up staggered when they and
+    this process are more than the cores: one core is left to this process's expansion, and
+    the workers beyond the others wait until it is done or until a worker is warm (the go
+    signal), so that the first worker is warm as soon as it can be instead of all of them late.
+    Nothing starts for backends other than loky.
+    ``start`` says how the workers were started: "zygote", "fork", "fresh", or None (none started).
     """
 
     def __init__(self, study: Study, jobs: int, backend: str):
         self.executor, self.start, self._pending, self._go = None, None, None, None
+        self._submitter, self._failed = None, False
         if backend != "loky":
             return
         workers = jobs if jobs > 0 else (os.cpu_count() or 1)
-        forked = fork_safe()
-        (self.executor, self._go), self.start = _pool(workers, forked), "fork" if forked else "fresh"
-        at_once = max(1, _cores() - 1) if forked else workers
+        wanted = "zygote" if zygote.context() is not None else "fork" if fork_safe() else "fresh"
+        self.executor, self._go, self.start = _pool(workers, wanted)
+        at_once = max(1, _cores() - 1) if self.start == "fork" else workers
+        args = [(study.pump, study.solver, os.getpid(), i >= at_once) for i in range(workers)]
+        if self.start == "zygote":   # the first submit waits until the zygote has preloaded: in a thread
+            self._submitter = threading.Thread(target=self._submit, args=(args,), name="vdop-doe-prestart",
+                                               daemon=True)
+            self._submitter.start()
+            return
         with warnings.catch_warnings():     # the first submit forks; jemalloc's thread is fork-safe (above)
             warnings.filterwarnings("ignore", message=r".*use of fork\(\) may lead to deadlocks",
                                     category=DeprecationWarning)     # Python >= 3.12 counts every OS thread
-            self._pending = [self.executor.submit(_warm_worker, study.pump, study.solver, os.getpid(), i >= at_once)
-                             for i in range(workers)]
+            self._pending = [self.executor.submit(_warm_worker, *a) for a in args]
+
+    def _submit(self, args: list[tuple]) -> None:
+        """The warm-up tasks, submitted from the prestart thread (zygote workers)."""
+        try:
+            self._pending = [self.executor.submit(_warm_worker, *a) for a in args]
+        except BaseException:   # noqa: BLE001 - the zygote is gone: outcomes() starts fresh workers
+            self._failed = True
 
     def go(self) -> None:
         """Let every worker warm up now (this process is done with the expansion)."""
@@ -266,6 +290,8 @@ class Prestart:
         """Until every warm-up task is back; the process ids that ran one (a worker may have run
         several).  A warm-up that failed (a worker that died, say) is left out: :func:`outcomes`
         then starts a fresh pool."""
+        if self._submitter is not None:
+            self._submitter.join()
         pending, self._pending = self._pending, None
         pids = set()
         for future in pending or ():
@@ -277,7 +303,8 @@ class Prestart:
 
     def usable(self) -> bool:
         """Whether the pool can still take runs (no worker died, not closed)."""
-        return self.executor is not None and not self.executor._flags.broken and not self.executor._flags.shutdown
+        return (self.executor is not None and not self._failed and not self.executor._flags.broken
+                and not self.executor._flags.shutdown)
 
     def close(self) -> None:
         """Stop the workers now, whatever they do (the study is over, or interrupted)."""
@@ -299,8 +326,8 @@ def _prestarted(backend: str, prestart: Prestart | None) -> bool:
 
 
 def workers_start(backend: str, prestart: Prestart | None) -> str | None:
-    """How the workers of a study on ``backend`` start: "fork" or "fresh" for loky (the manifest's
-    ``execution.workers_start``), None for the other backends."""
+    """How the workers of a study on ``backend`` start: "zygote", "fork" or "fresh" for loky (the
+    manifest's ``execution.workers_start``), None for the other backends."""
     if backend != "loky":
         return None
     return prestart.start if _prestarted(backend, prestart) else "fresh"

@@ -18,9 +18,11 @@ from enum import Enum
 from pathlib import Path
 from typing import Annotated, Optional
 
+from . import zygote
 from .threads import one_thread
 
 one_thread()     # before numpy is loaded: the workers forked from this process inherit its BLAS pool
+zygote.start()   # `vdop-doe run`: the workers' zygote preloads on another core while this process imports
 
 import click  # noqa: E402 - after one_thread()
 import pandas as pd  # noqa: E402

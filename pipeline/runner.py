@@ -111,7 +111,7 @@ def run_study(study: Study, layout: StudyLayout, *, jobs: int | None = None, for
         manifest = build_manifest(study, layout, started_at, argv, backend, jobs)
         if dask:
             manifest["execution"].update(scheduler=scheduler or "local", workers_write=workers_write)
-        start = workers_start(backend, prestart)    # loky: forked from this process, or fresh interpreters
+        start = workers_start(backend, prestart)    # loky: forked from the zygote or this process, or fresh
         if start:
             manifest["execution"]["workers_start"] = start
         if previous and previous.get("study") != store._jsonable(manifest["study"]):

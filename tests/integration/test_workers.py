@@ -13,7 +13,7 @@ import pandas as pd
 import psutil
 import pytest
 
-from pipeline import backends, runner
+from pipeline import backends, runner, zygote
 from pipeline.threads import ONE_THREAD_ENV
 
 # 8 runs of a four-step speed profile (~0.3 s each): long enough to stop the study mid-way
@@ -96,26 +96,33 @@ def test_jobs_above_the_number_of_runs_starts_no_idle_worker(doe, monkeypatch):
     assert asked == {"prestart": 3, "run loop": 3}
 
 
-def test_forked_workers_store_what_fresh_workers_store(doe):
-    """``vdop-doe run`` forks its workers from its own process (the manifest says so) unless that
-    process runs BLAS threads (a user's OPENBLAS_NUM_THREADS is kept): then they start as fresh
-    interpreters with one thread.  Both store the same runs, bit for bit."""
+def test_zygote_and_forked_workers_store_what_fresh_workers_store(doe):
+    """``vdop-doe run`` forks its workers from its zygote (pipeline.zygote; the manifest says so),
+    also when the user asks for BLAS threads: the zygote runs one.  Without the zygote
+    (VDOP_DOE_ZYGOTE=0) they are forked from the command's own process, unless that process runs
+    BLAS threads (a user's OPENBLAS_NUM_THREADS is kept there): then they start as fresh
+    interpreters with one thread.  All of them store the same runs, bit for bit."""
     import subprocess
     import sys
 
     path = doe.write_study(factors={"spool.spring_rate": {"scale": [0.8, 1, 1.2]},
                                     "ring.spring_rate": {"scale": [0.5, 2]}}, solver="fast")
-    env = {k: v for k, v in doe.cli_env().items() if k not in ONE_THREAD_ENV}
+    env = {k: v for k, v in doe.cli_env().items() if k not in ONE_THREAD_ENV and k != zygote.ENV_SWITCH}
     folders = {}
-    for start, extra in (("fork", {}), ("fresh", {"OPENBLAS_NUM_THREADS": "4"})):
+    for name, start, extra in (("zygote", "zygote", {}),
+                               ("zygote-threads", "zygote", {"OPENBLAS_NUM_THREADS": "4"}),
+                               ("fork", "fork", {zygote.ENV_SWITCH: "0"}),
+                               ("fresh", "fresh", {zygote.ENV_SWITCH: "0", "OPENBLAS_NUM_THREADS": "4"})):
         done = subprocess.run([sys.executable, "-m", "pipeline.cli", "run", str(path), "--no-rrd", "--jobs", "2",
-                               "--out", start], cwd=doe.tmp_path, env={**env, **extra}, capture_output=True,
+                               "--out", name], cwd=doe.tmp_path, env={**env, **extra}, capture_output=True,
                               text=True, timeout=300)
         assert done.returncode == 0, done.stdout + done.stderr
-        folders[start] = doe.tmp_path / start / "small"
-        manifest = json.loads((folders[start] / "manifest.json").read_text())
-        assert manifest["execution"]["workers_start"] == start
-    forked, fresh = folders["fork"], folders["fresh"]
-    pd.testing.assert_frame_equal(doe.comparable(pd.read_parquet(forked / "runs.parquet")),
-                                  doe.comparable(pd.read_parquet(fresh / "runs.parquet")), check_exact=True)
-    pd.testing.assert_frame_equal(doe.timeseries(forked), doe.timeseries(fresh), check_exact=True)
+        assert done.stderr.count("Traceback") == 0, done.stderr
+        folders[name] = doe.tmp_path / name / "small"
+        manifest = json.loads((folders[name] / "manifest.json").read_text())
+        assert manifest["execution"]["workers_start"] == start, name
+    fresh = folders.pop("fresh")
+    for name, folder in folders.items():
+        pd.testing.assert_frame_equal(doe.comparable(pd.read_parquet(folder / "runs.parquet")),
+                                      doe.comparable(pd.read_parquet(fresh / "runs.parquet")), check_exact=True)
+        pd.testing.assert_frame_equal(doe.timeseries(folder), doe.timeseries(fresh), check_exact=True)

@@ -1,0 +1,64 @@
+"""What the zygote (:mod:`pipeline.zygote`) loads before it forks the study's workers.
+
+Imported once, in the zygote, when it starts: the modules a worker runs (pandas, pyarrow, the
+pipeline's worker and the model), numba's first-use initialisation, and the compiled code of
+the fast solver, the operating points and the metrics, loaded by a 50 ms constant-speed run of
+:data:`WARM_PUMP`.  The run's result is thrown away; it only serves to have the code loaded, and
+a failure here (of any kind) only means that the workers load it themselves.  A study whose pump
+has the compressible spring chamber or the gallery volume has another compiled solver, which its
+workers still load on their warm-up (:func:`pipeline.backends._warm_worker`).
+
+Ctrl-C during the preload must not end the zygote with a traceback on the terminal: the command
+itself handles it.  So SIGINT is ignored here, and the workers forked from the zygote inherit
+that; the command stops them itself (:func:`pipeline.backends._stop`).
+"""
+from __future__ import annotations
+
+import signal
+
+signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+# a representative 4-state pump (configs/pumps/reference.yaml's values): the warm-up loads the
+# compiled code of its layout; its numbers do not matter
+WARM_PUMP = {
+    "name": "warm-up",
+    "geometry": {"ring_radius": 0.028, "rotor_radius": 0.024, "height": 0.020, "vanes": 7,
+                 "vane_thickness": 0.0018, "max_eccentricity": 0.0038, "speed_ratio": 1.0},
+    "oil": {"density": 797.5, "kinematic_viscosity": 7.95e-6, "bulk_modulus": 1.0e9},
+    "circuit": {"gallery_coefficients": [-3.04e4, 4.566e8], "ofca_coefficients": [0.0, 3.6e7, 8.1e10],
+                "control_flow_to_engine": True},
+    "spool": {"diameter": 0.012, "mass": 0.010, "spring_rate": 18279.6, "precompression": 0.00107395,
+              "overlap": 0.0, "contact_length": 0.015, "clearance": 15.0e-6, "damping": 30.0},
+    "valve": {"hole_diameter": 0.004, "wall_thickness": 0.003, "flow_law": "combined"},
+    "orifice": {"diameter": 0.00226695, "discharge_coefficient": 0.611},
+    "ring": {"mass": 0.30, "pilot_area": 6.0e-4, "spring_area": 6.0e-4, "spring_rate": 5000.0,
+             "precompression": 0.00634073, "contact_area": 4.147e-3, "clearance": 30.0e-6, "damping": 3700.0},
+    "per_unit": {"pressure": 3.0e5, "flow": 7.23e-4},
+}
+
+
+def warm_up() -> bool:
+    """Load what a worker's first run needs; returns whether the warm-up run succeeded."""
+    try:
+        import numpy as np
+
+        from model import metrics
+        from model.params import pump_from_dict
+        from model.profiles import table
+        from model.simulate import Scenario, simulate
+
+        from . import backends, batches, worker  # noqa: F401 - a worker's modules
+
+        result = simulate(pump_from_dict(WARM_PUMP, "pipeline.preload.WARM_PUMP"),
+                          Scenario(table([0.0, 0.05], [1000.0, 1000.0]), 100.0), solver="fast",
+                          wall_time_limit_s=60.0)
+        metrics._swings(np.zeros(3), 1.0)            # compiled on first use
+        writer = batches.BatchWriter()               # the Parquet writer's first use
+        writer.add(batches.BatchEntry({"run_id": "warm-up"}, result.timeseries))
+        writer.finish()
+        return bool(result.success)
+    except BaseException:   # noqa: BLE001 - see the module docstring
+        return False
+
+
+WARMED = warm_up()

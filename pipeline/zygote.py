@@ -1,0 +1,95 @@
+"""A warm process to fork the study's workers from, started before ``vdop-doe run`` imports anything.
+
+A worker's start is the longest part of the time to a study's first result: pandas, pyarrow,
+numba's first-use initialisation and the compiled solver are ~1 s of CPU, about as long as the
+command's own imports and the study's expansion.  So ``vdop-doe run`` starts this zygote first
+(:func:`start`, from the top of :mod:`pipeline.cli`, before numpy or pandas are imported): a
+fresh interpreter, Python's *forkserver* (:mod:`multiprocessing.forkserver`), which imports
+:mod:`pipeline.preload` -- the worker's modules, and a short run of the fast solver that loads
+its compiled code -- on the second core while the command imports and expands the study on the
+first.  The study's workers are then forked from it (:func:`context`), warm from their first
+instant, so none of them loads anything, and two workers start as fast as one.
+
+The zygote is started with one BLAS/OpenMP thread (:data:`pipeline.threads.ONE_THREAD_ENV`)
+whatever this process's environment says, so its workers compute what a fresh worker computes,
+and no thread runs in it when it forks.  It ends when the command ends (the forkserver exits
+when the pipe to its parent closes).  ``VDOP_DOE_ZYGOTE=0`` in the environment turns it off (the
+workers are then forked from the command's process, or started fresh: :mod:`pipeline.backends`).
+
+This module imports nothing but the standard library, and :mod:`multiprocessing` only when it
+starts the zygote.
+"""
+from __future__ import annotations
+
+import os
+import sys
+from typing import Any, Sequence
+
+from .threads import ONE_THREAD_ENV
+
+__all__ = ["ENV_SWITCH", "PRELOAD", "start", "context", "wanted"]
+
+ENV_SWITCH = "VDOP_DOE_ZYGOTE"      # "0": no zygote
+PRELOAD = "pipeline.preload"        # what the zygote imports before it forks a worker
+_started: list[Any] = []            # the forkserver context, once started by this process
+
+
+def wanted(argv: Sequence[str]) -> bool:
+    """Whether a command line ``argv`` (sys.argv) starts a study here: ``vdop-doe run ...`` on
+    Linux, the zygote not turned off."""
+    return (sys.platform.startswith("linux") and len(argv) > 1 and argv[1] == "run"
+            and os.environ.get(ENV_SWITCH, "1") != "0")
+
+
+def start(argv: Sequence[str] | None = None) -> bool:
+    """Start the zygote now if ``argv`` (default sys.argv) runs a study (:func:`wanted`); returns
+    whether it runs.  It preloads while the caller goes on; nothing here waits for it.  Calling
+    it again does nothing; a failure to start it (no /dev/shm, say) leaves it off."""
+    if _started:
+        return True
+    if not wanted(sys.argv if argv is None else argv):
+        return False
+    return start_now()
+
+
+def start_now() -> bool:
+    """Start the zygote, whatever the command line (tests start one in their own process)."""
+    if _started:
+        return True
+    try:
+        import multiprocessing
+        from multiprocessing import forkserver
+
+        ctx = multiprocessing.get_context("forkserver")
+        ctx.set_forkserver_preload([PRELOAD])
+        saved = {var: os.environ.get(var) for var in ONE_THREAD_ENV}
+        os.environ.update(ONE_THREAD_ENV)      # the zygote's own environment: one BLAS thread
+        try:
+            forkserver.ensure_running()
+        finally:
+            for var, value in saved.items():
+                if value is None:
+                    os.environ.pop(var, None)
+                else:
+                    os.environ[var] = value
+    except Exception:   # noqa: BLE001 - the workers then start another way
+        return False
+    _started.append(ctx)
+    return True
+
+
+def context() -> Any | None:
+    """The multiprocessing context that forks workers from the zygote, or None when this process
+    has not started one or it has ended."""
+    if not _started:
+        return None
+    from multiprocessing import forkserver
+
+    pid = forkserver._forkserver._forkserver_pid
+    if pid is None:
+        return None
+    try:
+        done, _ = os.waitpid(pid, os.WNOHANG)
+    except ChildProcessError:
+        return None
+    return None if done else _started[0]

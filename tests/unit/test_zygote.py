@@ -1,0 +1,126 @@
+"""The zygote the study's workers are forked from (pipeline.zygote, pipeline.preload).
+
+The zygote is a process-wide forkserver: each test that starts one does so in a fresh
+interpreter of its own, so that the test session's other in-process studies keep starting their
+workers as they did."""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+
+from pipeline import zygote
+
+REPO = Path(__file__).resolve().parents[2]
+
+pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="the zygote is Linux-only")
+
+
+def test_the_zygote_is_wanted_by_vdop_doe_run_only(monkeypatch):
+    monkeypatch.delenv(zygote.ENV_SWITCH, raising=False)
+    assert zygote.wanted(["vdop-doe", "run", "study.yaml"])
+    assert not zygote.wanted(["vdop-doe", "show", "study.yaml"])
+    assert not zygote.wanted(["vdop-doe"])
+    assert not zygote.wanted(["pytest", "tests/run"])
+    monkeypatch.setenv(zygote.ENV_SWITCH, "0")
+    assert not zygote.wanted(["vdop-doe", "run", "study.yaml"])
+    assert not zygote.start(["vdop-doe", "run", "study.yaml"])
+    assert zygote.context() is None         # this (test) process started none
+
+
+def _script(body: str, tmp_path: Path) -> dict:
+    """Run ``body`` in a fresh interpreter (the repository on its path, a small study at
+    STUDY); it prints one JSON object, returned here."""
+    study = tmp_path / "study.yaml"
+    study.write_text(textwrap.dedent(f"""\
+        name: small
+        pump: {REPO / "configs" / "pumps" / "reference.yaml"}
+        scenario: {{profile: {{kind: ramp, start_rpm: 800, end_rpm: 3000, duration_s: 20}}, output_rate_hz: 5}}
+        factors: {{spool.spring_rate: {{scale: [0.8, 1.0, 1.2]}}}}
+        design: one_at_a_time
+        solver: fast
+        """))
+    code = f"import json, os, sys\nSTUDY = {str(study)!r}\n" + textwrap.dedent(body)
+    done = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, timeout=300,
+                          env={"PATH": "/usr/bin:/bin", "PYTHONPATH": str(REPO), "HOME": str(tmp_path),
+                               "OPENBLAS_NUM_THREADS": "4"})
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert "Traceback" not in done.stderr, done.stderr
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+# what a worker reports about itself: its parent, whether the zygote's preload (and its warm-up
+# run) is in it, and its BLAS thread count
+_PROBE = ("(__import__('os').getppid(), 'pipeline.preload' in __import__('sys').modules, "
+          "getattr(__import__('sys').modules.get('pipeline.preload'), 'WARMED', None), "
+          "__import__('os').environ.get('OPENBLAS_NUM_THREADS'))")
+
+
+def test_workers_are_forked_warm_from_a_one_thread_zygote(tmp_path):
+    """The zygote runs one BLAS thread whatever the caller's environment asks (which is given
+    back as it was), preloads the worker's modules and the compiled solver, and the prestarted
+    workers are its children, warm, with one BLAS thread; their runs are those of the study's
+    own process, bit for bit."""
+    out = _script(f"""
+        from pipeline import zygote
+        started = zygote.start(["vdop-doe", "run", STUDY])
+        caller_env = os.environ["OPENBLAS_NUM_THREADS"]
+        from multiprocessing import forkserver
+        server = forkserver._forkserver._forkserver_pid
+        server_env = dict(e.split("=", 1) for e in open(f"/proc/{{server}}/environ").read().split("\\0") if "=" in e)
+        from pipeline import backends
+        from pipeline.study import load_study
+        study = load_study(__import__("pathlib").Path(STUDY))
+        pre = backends.Prestart(study, 2, "loky")
+        warmed = sorted(pre.wait())
+        probes = [pre.executor.submit(eval, {_PROBE!r}).result() for _ in range(6)]
+        from model.simulate import simulate
+        rc = study.run_cases()[1]
+        mine = simulate(rc.pump, study.simulation_scenario(), solver="fast")
+        theirs = pre.executor.submit(simulate, rc.pump, study.simulation_scenario(), solver="fast").result()
+        same = (mine.timeseries.equals(theirs.timeseries) and mine.metrics.pop("wall_time_s") > 0
+                and theirs.metrics.pop("wall_time_s") > 0 and mine.metrics.keys() == theirs.metrics.keys()
+                and all(str(mine.metrics[k]) == str(theirs.metrics[k]) for k in mine.metrics))
+        pre.close()
+        alive = [p for p in warmed if os.path.exists(f"/proc/{{p}}")
+                 and open(f"/proc/{{p}}/stat").read().rsplit(")", 1)[1].split()[0] not in "ZX"]
+        print(json.dumps({{"started": started, "start": pre.start, "caller_env": caller_env,
+                          "server_env": server_env.get("OPENBLAS_NUM_THREADS"), "server": server,
+                          "warmed": warmed, "probes": probes, "alive": alive,
+                          "same": same}}))
+        """, tmp_path)
+    assert out["started"] and out["start"] == "zygote"
+    assert out["caller_env"] == "4" and out["server_env"] == "1"
+    assert len(out["warmed"]) == 2
+    for parent, preloaded, warmed, threads in out["probes"]:
+        assert parent == out["server"] and preloaded and warmed and threads == "1"
+    assert out["same"]
+    assert out["alive"] == []       # close() stopped them
+
+
+def test_without_a_living_zygote_the_workers_start_as_before(tmp_path):
+    """A zygote that is gone (killed) is not used: the workers are forked from the study's
+    process or started fresh, and the study runs."""
+    out = _script("""
+        import signal, time
+        from pipeline import zygote
+        zygote.start(["vdop-doe", "run", STUDY])
+        from multiprocessing import forkserver
+        os.kill(forkserver._forkserver._forkserver_pid, signal.SIGKILL)
+        time.sleep(0.5)
+        gone = zygote.context() is None
+        from pipeline import backends, runner, store
+        from pipeline.study import load_study
+        study = load_study(__import__("pathlib").Path(STUDY))
+        pre = backends.Prestart(study, 2, "loky")
+        layout = store.study_layout(__import__("pathlib").Path("results"), study.name)
+        outcome = runner.run_study(study, layout, jobs=2, recordings=False, progress=None, prestart=pre)
+        print(json.dumps({"gone": gone, "start": pre.start, "ok": int((outcome.table["status"] == "ok").sum())}))
+        """, tmp_path)
+    assert out["gone"]
+    assert out["start"] in ("fork", "fresh")
+    assert out["ok"] == 3
