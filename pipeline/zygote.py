@@ -16,6 +16,11 @@ and no thread runs in it when it forks.  It ends when the command ends (the fork
 when the pipe to its parent closes).  ``VDOP_DOE_ZYGOTE=0`` in the environment turns it off (the
 workers are then forked from the command's process, or started fresh: :mod:`pipeline.backends`).
 
+A worker forked from the zygote does not run the command's main module again (a
+forkserver child otherwise imports it as ``__mp_main__``: the CLI, typer, and its start-up code
+with the command's arguments, which would start another zygote): its process objects leave the
+main module out of their preparation data (:class:`_Process`).
+
 This module imports nothing but the standard library, and :mod:`multiprocessing` only when it
 starts the zygote.
 """
@@ -23,6 +28,7 @@ from __future__ import annotations
 
 import os
 import sys
+import threading
 from typing import Any, Sequence
 
 from .threads import ONE_THREAD_ENV
@@ -32,6 +38,8 @@ __all__ = ["ENV_SWITCH", "PRELOAD", "start", "context", "wanted"]
 ENV_SWITCH = "VDOP_DOE_ZYGOTE"      # "0": no zygote
 PRELOAD = "pipeline.preload"        # what the zygote imports before it forks a worker
 _started: list[Any] = []            # the forkserver context, once started by this process
+_launching = threading.local()      # .zygote True while this thread launches a worker from the zygote
+_MAIN_KEYS = ("init_main_from_name", "init_main_from_path")
 
 
 def wanted(argv: Sequence[str]) -> bool:
@@ -60,7 +68,7 @@ def start_now() -> bool:
         import multiprocessing
         from multiprocessing import forkserver
 
-        ctx = multiprocessing.get_context("forkserver")
+        ctx = _context_class()()
         ctx.set_forkserver_preload([PRELOAD])
         saved = {var: os.environ.get(var) for var in ONE_THREAD_ENV}
         os.environ.update(ONE_THREAD_ENV)      # the zygote's own environment: one BLAS thread
@@ -93,3 +101,53 @@ def context() -> Any | None:
     except ChildProcessError:
         return None
     return None if done else _started[0]
+
+
+def _context_class() -> type:
+    """multiprocessing's forkserver context whose processes are :class:`_Process` (built on first
+    use: multiprocessing is not imported before the zygote starts)."""
+    from multiprocessing import context, popen_forkserver, spawn
+
+    if _classes:
+        return _classes[0]
+    original = spawn.get_preparation_data
+
+    def preparation_data(name):
+        data = original(name)
+        if getattr(_launching, "zygote", False):
+            for key in _MAIN_KEYS:
+                data.pop(key, None)
+        return data
+
+    spawn.get_preparation_data = preparation_data
+
+    class _Popen(popen_forkserver.Popen):
+        def _launch(self, process_obj):
+            _launching.zygote = True
+            try:
+                super()._launch(process_obj)
+            finally:
+                _launching.zygote = False
+
+    class _Process(context.ForkServerProcess):
+        """A worker forked from the zygote, without the main module in its preparation data."""
+
+        @staticmethod
+        def _Popen(process_obj):
+            return _Popen(process_obj)
+
+    class _Context(context.ForkServerContext):
+        Process = _Process
+
+    _Process.__qualname__ = "_Process"    # pickled by reference: the zygote's child finds it (__getattr__)
+    _classes.append(_Context)
+    return _Context
+
+
+_classes: list[type] = []
+
+
+def __getattr__(name: str) -> Any:
+    if name == "_Process":
+        return _context_class().Process
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -33,8 +33,9 @@ def test_the_zygote_is_wanted_by_vdop_doe_run_only(monkeypatch):
 
 
 def _script(body: str, tmp_path: Path) -> dict:
-    """Run ``body`` in a fresh interpreter (the repository on its path, a small study at
-    STUDY); it prints one JSON object, returned here."""
+    """Run ``body`` as a script in a fresh interpreter (the repository on its path, a small study
+    at STUDY); it prints one JSON object, returned here.  The script notes each start of itself
+    in MARKS: a worker must not run the main module again."""
     study = tmp_path / "study.yaml"
     study.write_text(textwrap.dedent(f"""\
         name: small
@@ -44,13 +45,17 @@ def _script(body: str, tmp_path: Path) -> dict:
         design: one_at_a_time
         solver: fast
         """))
-    code = f"import json, os, sys\nSTUDY = {str(study)!r}\n" + textwrap.dedent(body)
-    done = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, timeout=300,
+    script = tmp_path / "script.py"
+    script.write_text(f"import json, os, sys\nSTUDY = {str(study)!r}\nMARKS = {str(tmp_path / 'marks')!r}\n"
+                      "open(MARKS, 'a').write(f'{os.getpid()}\\n')\n" + textwrap.dedent(body))
+    done = subprocess.run([sys.executable, str(script)], cwd=tmp_path, capture_output=True, text=True, timeout=300,
                           env={"PATH": "/usr/bin:/bin", "PYTHONPATH": str(REPO), "HOME": str(tmp_path),
                                "OPENBLAS_NUM_THREADS": "4"})
     assert done.returncode == 0, done.stdout + done.stderr
     assert "Traceback" not in done.stderr, done.stderr
-    return json.loads(done.stdout.strip().splitlines()[-1])
+    out = json.loads(done.stdout.strip().splitlines()[-1])
+    assert (tmp_path / "marks").read_text().split() == [str(out["pid"])]      # the main module ran once
+    return out
 
 
 # what a worker reports about itself: its parent, whether the zygote's preload (and its warm-up
@@ -63,14 +68,19 @@ _PROBE = ("(__import__('os').getppid(), 'pipeline.preload' in __import__('sys').
 def test_workers_are_forked_warm_from_a_one_thread_zygote(tmp_path):
     """The zygote runs one BLAS thread whatever the caller's environment asks (which is given
     back as it was), preloads the worker's modules and the compiled solver, and the prestarted
-    workers are its children, warm, with one BLAS thread; their runs are those of the study's
-    own process, bit for bit."""
+    workers are its children, warm, with one BLAS thread, which do not run the caller's main
+    module again; their runs are those of the study's own process, bit for bit."""
     out = _script(f"""
         from pipeline import zygote
         started = zygote.start(["vdop-doe", "run", STUDY])
         caller_env = os.environ["OPENBLAS_NUM_THREADS"]
         from multiprocessing import forkserver
         server = forkserver._forkserver._forkserver_pid
+        import time
+        for _ in range(500):        # until it has exec'd python (its command line is there)
+            if open(f"/proc/{{server}}/cmdline").read():
+                break
+            time.sleep(0.01)
         server_env = dict(e.split("=", 1) for e in open(f"/proc/{{server}}/environ").read().split("\\0") if "=" in e)
         from pipeline import backends
         from pipeline.study import load_study
@@ -88,7 +98,7 @@ def test_workers_are_forked_warm_from_a_one_thread_zygote(tmp_path):
         pre.close()
         alive = [p for p in warmed if os.path.exists(f"/proc/{{p}}")
                  and open(f"/proc/{{p}}/stat").read().rsplit(")", 1)[1].split()[0] not in "ZX"]
-        print(json.dumps({{"started": started, "start": pre.start, "caller_env": caller_env,
+        print(json.dumps({{"pid": os.getpid(), "started": started, "start": pre.start, "caller_env": caller_env,
                           "server_env": server_env.get("OPENBLAS_NUM_THREADS"), "server": server,
                           "warmed": warmed, "probes": probes, "alive": alive,
                           "same": same}}))
@@ -119,7 +129,7 @@ def test_without_a_living_zygote_the_workers_start_as_before(tmp_path):
         pre = backends.Prestart(study, 2, "loky")
         layout = store.study_layout(__import__("pathlib").Path("results"), study.name)
         outcome = runner.run_study(study, layout, jobs=2, recordings=False, progress=None, prestart=pre)
-        print(json.dumps({"gone": gone, "start": pre.start, "ok": int((outcome.table["status"] == "ok").sum())}))
+        print(json.dumps({"pid": os.getpid(), "gone": gone, "start": pre.start, "ok": int((outcome.table["status"] == "ok").sum())}))
         """, tmp_path)
     assert out["gone"]
     assert out["start"] in ("fork", "fresh")
