@@ -12,7 +12,8 @@ instant, so none of them loads anything, and two workers start as fast as one.
 
 The zygote is started with one BLAS/OpenMP thread (:data:`pipeline.threads.ONE_THREAD_ENV`)
 whatever this process's environment says, so its workers compute what a fresh worker computes,
-and no thread runs in it when it forks.  It ends when the command ends (the forkserver exits
+and no thread runs in it when it forks; and with the zygote turned off in its environment, so
+that nothing that runs in it or in its workers starts another.  It ends when the command ends (the forkserver exits
 when the pipe to its parent closes).  ``VDOP_DOE_ZYGOTE=0`` in the environment turns it off (the
 workers are then forked from the command's process, or started fresh: :mod:`pipeline.backends`).
 
@@ -70,8 +71,9 @@ def start_now() -> bool:
 
         ctx = _context_class()()
         ctx.set_forkserver_preload([PRELOAD])
-        saved = {var: os.environ.get(var) for var in ONE_THREAD_ENV}
-        os.environ.update(ONE_THREAD_ENV)      # the zygote's own environment: one BLAS thread
+        own = {**ONE_THREAD_ENV, ENV_SWITCH: "0"}     # one BLAS thread; no zygote of its own, ever
+        saved = {var: os.environ.get(var) for var in own}
+        os.environ.update(own)      # the zygote's own environment, which its workers inherit
         try:
             forkserver.ensure_running()
         finally:

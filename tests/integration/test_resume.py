@@ -87,10 +87,13 @@ def test_ctrl_c_then_resume_equals_an_uninterrupted_run(doe, uninterrupted):
     folder = doe.tmp_path / "stopped" / "small"
     proc = doe.popen("run", path, "--no-rrd", "--jobs", "2", "--out", "stopped", new_session=True)
     wait_for_first_result(proc, folder / "timeseries")
+    helpers = psutil.Process(proc.pid).children(recursive=True)     # the zygote, the workers, trackers
     os.killpg(proc.pid, signal.SIGINT)                    # Ctrl-C reaches the whole process group
     out, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, out + err
-    assert "interrupted" in err and "not run" in out
+    assert "interrupted" in err and "not run" in out and "Traceback" not in err
+    gone, alive = psutil.wait_procs(helpers, timeout=5)
+    assert helpers and not alive, alive
     partial = pd.read_parquet(folder / "runs.parquet")     # consistent, just shorter
     assert 1 <= len(partial) < 8 and (partial["status"] == "ok").all()
     assert not store.read_manifest(store.StudyLayout(folder))["complete"]

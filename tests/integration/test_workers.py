@@ -42,9 +42,10 @@ def start_study(doe, started):
     while not doe.stored_runs(records):
         assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
         time.sleep(0.01)
-    workers = main.children(recursive=True)
+    workers = main.children(recursive=True)               # and the zygote they are forked from
     started.extend(workers)
     assert workers                                         # the runs are in worker processes
+    assert json.loads((records / "manifest.json").read_text())["execution"]["workers_start"] == "zygote"
     return proc, workers, records
 
 

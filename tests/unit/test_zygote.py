@@ -67,13 +67,14 @@ _PROBE = ("(__import__('os').getppid(), 'pipeline.preload' in __import__('sys').
 
 def test_workers_are_forked_warm_from_a_one_thread_zygote(tmp_path):
     """The zygote runs one BLAS thread whatever the caller's environment asks (which is given
-    back as it was), preloads the worker's modules and the compiled solver, and the prestarted
+    back as it was) and has the zygote switched off in its own environment, preloads the worker's modules and the compiled solver, and the prestarted
     workers are its children, warm, with one BLAS thread, which do not run the caller's main
     module again; their runs are those of the study's own process, bit for bit."""
     out = _script(f"""
         from pipeline import zygote
         started = zygote.start(["vdop-doe", "run", STUDY])
         caller_env = os.environ["OPENBLAS_NUM_THREADS"]
+        assert zygote.ENV_SWITCH not in os.environ        # the caller's environment is given back
         from multiprocessing import forkserver
         server = forkserver._forkserver._forkserver_pid
         import time
@@ -99,12 +100,12 @@ def test_workers_are_forked_warm_from_a_one_thread_zygote(tmp_path):
         alive = [p for p in warmed if os.path.exists(f"/proc/{{p}}")
                  and open(f"/proc/{{p}}/stat").read().rsplit(")", 1)[1].split()[0] not in "ZX"]
         print(json.dumps({{"pid": os.getpid(), "started": started, "start": pre.start, "caller_env": caller_env,
-                          "server_env": server_env.get("OPENBLAS_NUM_THREADS"), "server": server,
+                          "server_env": [server_env.get("OPENBLAS_NUM_THREADS"), server_env.get(zygote.ENV_SWITCH)], "server": server,
                           "warmed": warmed, "probes": probes, "alive": alive,
                           "same": same}}))
         """, tmp_path)
     assert out["started"] and out["start"] == "zygote"
-    assert out["caller_env"] == "4" and out["server_env"] == "1"
+    assert out["caller_env"] == "4" and out["server_env"] == ["1", "0"]
     assert len(out["warmed"]) == 2
     for parent, preloaded, warmed, threads in out["probes"]:
         assert parent == out["server"] and preloaded and warmed and threads == "1"
