@@ -44,10 +44,21 @@ _MAIN_KEYS = ("init_main_from_name", "init_main_from_path")
 
 
 def wanted(argv: Sequence[str]) -> bool:
-    """Whether a command line ``argv`` (sys.argv) starts a study here: ``vdop-doe run ...`` on
-    Linux, the zygote not turned off."""
-    return (sys.platform.startswith("linux") and len(argv) > 1 and argv[1] == "run"
-            and os.environ.get(ENV_SWITCH, "1") != "0")
+    """Whether a command line ``argv`` (sys.argv) starts a study's workers here: ``vdop-doe run
+    ...`` on Linux, not on another backend than loky (``--backend dask``: the cluster's workers),
+    the zygote not turned off."""
+    if not (sys.platform.startswith("linux") and len(argv) > 1 and argv[1] == "run"
+            and os.environ.get(ENV_SWITCH, "1") != "0"):
+        return False
+    args = list(argv[2:])
+    for i, arg in enumerate(args):
+        if arg == "--":
+            break
+        backend = args[i + 1] if arg == "--backend" and i + 1 < len(args) else (
+            arg.split("=", 1)[1] if arg.startswith("--backend=") else None)
+        if backend is not None and backend != "loky":
+            return False
+    return True
 
 
 def start(argv: Sequence[str] | None = None) -> bool:
