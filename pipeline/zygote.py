@@ -13,8 +13,8 @@ instant, so none of them loads anything, and two workers start as fast as one.
 The zygote is started with one BLAS/OpenMP thread (:data:`pipeline.threads.ONE_THREAD_ENV`)
 whatever this process's environment says, so its workers compute what a fresh worker computes,
 and no thread runs in it when it forks; and with the zygote turned off in its environment, so
-that nothing that runs in it or in its workers starts another.  It ends when the command ends (the forkserver exits
-when the pipe to its parent closes).  ``VDOP_DOE_ZYGOTE=0`` in the environment turns it off (the
+that nothing that runs in it or in its workers starts another.  It ends when the command ends
+(the forkserver exits when the pipe to its parent closes).  ``VDOP_DOE_ZYGOTE=0`` in the environment turns it off (the
 workers are then forked from the command's process, or started fresh: :mod:`pipeline.backends`).
 
 A worker forked from the zygote does not run the command's main module again (a
@@ -34,7 +34,7 @@ from typing import Any, Sequence
 
 from .threads import ONE_THREAD_ENV
 
-__all__ = ["ENV_SWITCH", "PRELOAD", "start", "context", "wanted"]
+__all__ = ["ENV_SWITCH", "PRELOAD", "start", "start_now", "context", "wanted"]
 
 ENV_SWITCH = "VDOP_DOE_ZYGOTE"      # "0": no zygote
 PRELOAD = "pipeline.preload"        # what the zygote imports before it forks a worker
@@ -73,11 +73,10 @@ def start(argv: Sequence[str] | None = None) -> bool:
 
 
 def start_now() -> bool:
-    """Start the zygote, whatever the command line (tests start one in their own process)."""
+    """Start the zygote, whatever the command line; returns whether it runs."""
     if _started:
         return True
     try:
-        import multiprocessing
         from multiprocessing import forkserver
 
         ctx = _context_class()()
@@ -109,11 +108,12 @@ def context() -> Any | None:
     pid = forkserver._forkserver._forkserver_pid
     if pid is None:
         return None
-    try:
-        done, _ = os.waitpid(pid, os.WNOHANG)
-    except ChildProcessError:
+    try:    # its state, without reaping it (multiprocessing does, when it starts another)
+        with open(f"/proc/{pid}/stat", "rb") as fh:
+            state = fh.read().rsplit(b")", 1)[1].split()[0]
+    except (OSError, IndexError):
         return None
-    return None if done else _started[0]
+    return None if state in (b"Z", b"X") else _started[0]
 
 
 def _context_class() -> type:
