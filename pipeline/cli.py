@@ -4,8 +4,9 @@ Thin commands: each parses its arguments, calls the module that owns the work
 (:mod:`pipeline.study`, :mod:`pipeline.runner`, :mod:`pipeline.store`, :mod:`pipeline.recording`, ...)
 and maps its errors to exit codes and one-line messages.
 Exit codes: 0 all runs ok, 1 some runs failed, 2 bad input (nothing written), 3 environment
-(read-only or full disk, unwritable --out, corrupt stored file), 130 interrupted (Ctrl-C),
-143 terminated (SIGTERM), 70 a bug in vdop-doe (the only case with a traceback).
+(read-only or full disk, unwritable --out, corrupt stored file, worker processes killed), 130
+interrupted (Ctrl-C), 143 terminated (SIGTERM), 70 a bug in vdop-doe (the only case with a
+traceback).
 """
 from __future__ import annotations
 
@@ -64,8 +65,9 @@ _USAGE_AND_EXITS = _usage_and_exits()
 
 class _Commands(TyperGroup):
     """Every command's errors become exit codes a script can trust: an environment problem
-    (OSError, a corrupt stored file) is one line and exit 3, an interruption 130 (Ctrl-C) or
-    143 (SIGTERM); anything else is a bug: its traceback, a hint to report it, exit 70."""
+    (OSError, a corrupt stored file, worker processes killed from outside) is one line and exit
+    3, an interruption 130 (Ctrl-C) or 143 (SIGTERM); anything else is a bug: its traceback, a
+    hint to report it, exit 70."""
 
     def invoke(self, ctx):
         try:
@@ -81,11 +83,26 @@ class _Commands(TyperGroup):
         except OSError as err:
             typer.echo(f"error: {_os_error(err)}", err=True)
             raise typer.Exit(EXIT_ENVIRONMENT) from None
-        except Exception:  # noqa: BLE001 - a bug: shown in full
+        except Exception as err:  # noqa: BLE001 - a bug: shown in full
+            if _lost_workers(err):
+                typer.echo(f"error: {_lost_workers(err)}", err=True)
+                raise typer.Exit(EXIT_ENVIRONMENT) from None
             traceback.print_exc()
             typer.echo("this is a bug in vdop-doe: please report it with the command line and the traceback "
                        "above (finished runs are kept)", err=True)
             raise typer.Exit(EXIT_BUG) from None
+
+
+def _lost_workers(err: BaseException) -> str | None:
+    """The message for a study whose worker processes were lost (killed from outside -- by the
+    out-of-memory killer, say -- or crashed; the pool they are in cannot go on), else None."""
+    pool = sys.modules.get("concurrent.futures.process")      # loaded wherever a process pool ran
+    if pool is None or not isinstance(err, pool.BrokenProcessPool):
+        return None
+    codes = next((line.strip() for line in str(err).splitlines() if "exit codes" in line), "")
+    return ("a worker process ended unexpectedly: it was killed (out of memory?) or crashed"
+            + (f" ({codes.rstrip('.')})" if codes else "")
+            + "; finished runs are kept: run the same command again to go on")
 
 
 def _os_error(err: OSError) -> str:

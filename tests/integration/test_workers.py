@@ -6,6 +6,7 @@ starts no idle worker.  Every process a test starts is stopped by its pid.
 from __future__ import annotations
 
 import json
+import shutil
 import signal
 import time
 
@@ -127,3 +128,27 @@ def test_zygote_and_forked_workers_store_what_fresh_workers_store(doe):
         pd.testing.assert_frame_equal(doe.comparable(pd.read_parquet(folder / "runs.parquet")),
                                       doe.comparable(pd.read_parquet(fresh / "runs.parquet")), check_exact=True)
         pd.testing.assert_frame_equal(doe.timeseries(folder), doe.timeseries(fresh), check_exact=True)
+
+
+def test_a_killed_zygote_or_worker_ends_the_study_with_exit_3_and_it_resumes(doe, started):
+    """Worker processes killed from outside (here: the zygote, which takes its workers' status
+    pipes along, or a worker) are an environment problem, not a bug: one line, exit 3, runs.parquet
+    rebuilt from the runs stored, no process left; the same command then finishes the study."""
+    for victim in ("zygote", "worker"):
+        out = doe.tmp_path / "results" / "small"
+        if out.exists():
+            shutil.rmtree(out)
+        proc, helpers, records = start_study(doe, started)
+        zygotes = [p for p in helpers if p.ppid() == proc.pid and "forkserver" in " ".join(p.cmdline())]
+        assert len(zygotes) == 1
+        workers = [p for p in helpers if p.ppid() == zygotes[0].pid]
+        (zygotes[0] if victim == "zygote" else workers[0]).kill()
+        stdout, stderr = proc.communicate(timeout=60)
+        assert proc.returncode == 3, stdout + stderr
+        assert "a worker process ended unexpectedly" in stderr and "Traceback" not in stderr, stderr
+        table = pd.read_parquet(records / "runs.parquet")
+        assert set(table["run_id"]) == doe.stored_runs(records)
+        gone, alive = psutil.wait_procs(helpers, timeout=5)
+        assert not alive, alive
+        resumed = doe.cli("run", doe.tmp_path / "study.yaml", "--no-rrd", "--jobs", "2", rc=0)
+        assert "small: 8 run(s): 8 ok" in resumed.stdout
