@@ -326,18 +326,19 @@ def _encode_pairs(pairs: list[tuple[dict[str, Any], list[pa.Table]]], written_ns
     return data
 
 
-def salvage(path: Path, write: Any) -> list[tuple[str, str]]:
+def salvage(path: Path, write: Any) -> tuple[int, list[tuple[str, str]]]:
     """Check every row group of a batch file against its page checksums; rewrite the file with
-    the runs that read back (a file whose footer is gone is removed).  Returns (run id or file
-    name, reason) of each run lost."""
+    the runs that read back (a file whose footer is gone is removed).  Returns the number of
+    runs its footer names (0 for a file that is not a batch of ours, or whose footer is gone)
+    and (run id or file name, reason) of each run lost; the footer is read once."""
     try:
         pf = pq.ParquetFile(path, page_checksum_verification=True)
         decoded = decode_records(pf.metadata)
     except (OSError, pa.ArrowException, ValueError, KeyError, TypeError) as err:
         path.unlink(missing_ok=True)
-        return [(path.name, f"its batch file does not decode ({_first_line(err)})")]
+        return 0, [(path.name, f"its batch file does not decode ({_first_line(err)})")]
     if decoded is None:
-        return []
+        return 0, []
     written, records = decoded
     tables: list[pa.Table | None] = [None] * pf.metadata.num_row_groups
     broken = []
@@ -355,7 +356,7 @@ def salvage(path: Path, write: Any) -> list[tuple[str, str]]:
             write(path, _encode_from(keep, tables, written))
         else:
             path.unlink(missing_ok=True)
-    return broken
+    return len(records), broken
 
 
 def _first_line(err: BaseException) -> str:

@@ -326,7 +326,7 @@ def discard_unreadable(layout: StudyLayout, record: Mapping[str, Any]) -> list[t
     """After a run's series failed to read: take every unreadable run out of its batch file
     (:func:`pipeline.batches.salvage`; call under the lock) so the next run redoes them."""
     where = series_of(layout, record)
-    return batches.salvage(where[0], _write_bytes) if where is not None and where[0].exists() else []
+    return batches.salvage(where[0], _write_bytes)[1] if where is not None and where[0].exists() else []
 
 
 def stored_columns(layout: StudyLayout, run_id: str) -> list[str]:
@@ -463,14 +463,9 @@ def verify(layout: StudyLayout) -> Verified:
     out = Verified()
     for base in (layout, layout.archive):
         for path in _batch_files(base.timeseries_dir):
-            try:
-                decoded = batches.read_batch_records(path)
-            except _UNREADABLE:
-                decoded = ()
-            if decoded is None:
-                continue                  # a Parquet file that is not a vdop-doe batch: not ours
-            out.checked += len(decoded[1]) if decoded else 0
-            out.broken += batches.salvage(path, _write_bytes)
+            runs, broken = batches.salvage(path, _write_bytes)     # not ours (no records): (0, [])
+            out.checked += runs
+            out.broken += broken
         for sub, path in list(_run_files(base)):
             if sub != "records":
                 continue
