@@ -2,8 +2,8 @@
 
 Imported once, in the zygote, when it starts: the modules a worker runs (pandas, pyarrow, the
 pipeline's worker and the model), numba's first-use initialisation, and the compiled code of
-the fast solver, the operating points and the metrics, loaded by a 50 ms constant-speed run of
-:data:`WARM_PUMP`.  The run's result is thrown away; it only serves to have the code loaded, and
+the fast solver, the operating points and the metrics, loaded from numba's cache by a 50 ms
+constant-speed run of :data:`WARM_PUMP` (never compiled here: :func:`_cached`).  The run's result is thrown away; it only serves to have the code loaded, and
 a failure here (of any kind) only means that the workers load it themselves.  A study whose pump
 has the compressible spring chamber or the gallery volume has another compiled solver, which its
 workers still load on their warm-up (:func:`pipeline.backends._warm_worker`).
@@ -14,6 +14,7 @@ that; the command stops them itself (:func:`pipeline.backends._stop`).
 """
 from __future__ import annotations
 
+import os
 import signal
 
 signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -37,8 +38,21 @@ WARM_PUMP = {
 }
 
 
+def _cached(*dispatchers) -> bool:
+    """Whether numba's on-disk cache has an index for each compiled function, so that the
+    warm-up loads them instead of compiling them (~1 min after an install or a change of the
+    kernels, which a study of the reference solver, say, should not wait for).  False where
+    numba's cache is laid out otherwise than this release's: then nothing is warmed here."""
+    try:
+        return all(os.path.exists(d._cache._cache_file._index_path) for d in dispatchers)
+    except AttributeError:
+        return False
+
+
 def warm_up() -> bool:
-    """Load what a worker's first run needs; returns whether the warm-up run succeeded."""
+    """Load what a worker's first run needs; returns whether the warm-up run ran and succeeded
+    (False also where the compiled code is not in numba's cache: the workers then compile what
+    their study needs, as they would without the zygote)."""
     try:
         import numpy as np
 
@@ -49,6 +63,9 @@ def warm_up() -> bool:
 
         from . import backends, batches, worker  # noqa: F401 - a worker's modules
 
+        from model import fast
+        if not _cached(fast._run, fast._points):
+            return False
         result = simulate(pump_from_dict(WARM_PUMP, "pipeline.preload.WARM_PUMP"),
                           Scenario(table([0.0, 0.05], [1000.0, 1000.0]), 100.0), solver="fast",
                           wall_time_limit_s=60.0)

@@ -138,3 +138,24 @@ def test_without_a_living_zygote_the_workers_start_as_before(tmp_path):
     assert out["gone"]
     assert out["start"] in ("fork", "fresh")
     assert out["ok"] == 3
+
+
+def test_the_preload_never_compiles(tmp_path):
+    """On a cold numba cache (a fresh install, changed kernels) the zygote loads the modules but
+    compiles nothing: a study that does not use the fast solver must not wait a minute for it,
+    and the workers compile what their study needs, as without the zygote."""
+    code = ("import pipeline.preload as p, model.fast as f; "
+            "print(p.WARMED, len(f._run.overloads), len(f._points.overloads), 'pandas' in __import__('sys').modules)")
+    for cache, expected in ((tmp_path / "cold", "False 0 0 True"), (None, "True 1 1 True")):
+        env = {"PATH": "/usr/bin:/bin", "PYTHONPATH": str(REPO), "HOME": str(tmp_path)}
+        if cache is not None:
+            env["NUMBA_CACHE_DIR"] = str(cache)
+        else:           # the suite's cache (the default, or the caller's), filled first if it is not
+            env.update({k: v for k, v in __import__("os").environ.items() if k == "NUMBA_CACHE_DIR"})
+            fill = ("from pipeline.preload import WARM_PUMP; from model.params import pump_from_dict; "
+                    "from model.profiles import table; from model.simulate import simulate, Scenario; "
+                    "simulate(pump_from_dict(WARM_PUMP), Scenario(table([0.0, 0.05], [1e3, 1e3])), solver='fast')")
+            subprocess.run([sys.executable, "-c", fill], check=True, timeout=600, env=env, capture_output=True)
+        done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, env=env)
+        assert done.returncode == 0, done.stderr
+        assert done.stdout.split() == expected.split(), (cache, done.stdout, done.stderr)
