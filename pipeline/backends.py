@@ -16,9 +16,9 @@ from typing import Any, Iterator
 from model.profiles import SteadySpeeds
 from model.simulate import Scenario, simulate
 
+from . import zygote
 from .store import StudyLayout
 from .study import Study
-from . import zygote
 from .threads import ONE_THREAD_ENV
 from .worker import RunOutcome, RunTask, execute_batch, watch_owner
 

@@ -84,8 +84,9 @@ class _Commands(TyperGroup):
             typer.echo(f"error: {_os_error(err)}", err=True)
             raise typer.Exit(EXIT_ENVIRONMENT) from None
         except Exception as err:  # noqa: BLE001 - a bug: shown in full
-            if _lost_workers(err):
-                typer.echo(f"error: {_lost_workers(err)}", err=True)
+            lost = _lost_workers(err)
+            if lost:
+                typer.echo(f"error: {lost}", err=True)
                 raise typer.Exit(EXIT_ENVIRONMENT) from None
             traceback.print_exc()
             typer.echo("this is a bug in vdop-doe: please report it with the command line and the traceback "
