@@ -77,25 +77,32 @@ def start_now() -> bool:
     if _started:
         return True
     try:
-        from multiprocessing import forkserver
-
         ctx = _context_class()()
         ctx.set_forkserver_preload([PRELOAD])
-        own = {**ONE_THREAD_ENV, ENV_SWITCH: "0"}     # one BLAS thread; no zygote of its own, ever
-        saved = {var: os.environ.get(var) for var in own}
-        os.environ.update(own)      # the zygote's own environment, which its workers inherit
-        try:
-            forkserver.ensure_running()
-        finally:
-            for var, value in saved.items():
-                if value is None:
-                    os.environ.pop(var, None)
-                else:
-                    os.environ[var] = value
+        _ensure_running()
     except Exception:   # noqa: BLE001 - the workers then start another way
         return False
     _started.append(ctx)
     return True
+
+
+def _ensure_running() -> None:
+    """Start the zygote if it does not run (multiprocessing's forkserver), in its own environment:
+    one BLAS thread, and no zygote of its own, ever; which its workers inherit.  This process's
+    environment is given back as it was."""
+    from multiprocessing import forkserver
+
+    own = {**ONE_THREAD_ENV, ENV_SWITCH: "0"}
+    saved = {var: os.environ.get(var) for var in own}
+    os.environ.update(own)
+    try:
+        forkserver.ensure_running()
+    finally:
+        for var, value in saved.items():
+            if value is None:
+                os.environ.pop(var, None)
+            else:
+                os.environ[var] = value
 
 
 def context() -> Any | None:
@@ -136,6 +143,9 @@ def _context_class() -> type:
 
     class _Popen(popen_forkserver.Popen):
         def _launch(self, process_obj):
+            # multiprocessing starts a zygote that died again, with this process's environment:
+            # start it first with its own (a no-op while it runs)
+            _ensure_running()
             _launching.zygote = True
             try:
                 super()._launch(process_obj)

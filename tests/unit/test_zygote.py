@@ -159,3 +159,29 @@ def test_the_preload_never_compiles(tmp_path):
         done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, env=env)
         assert done.returncode == 0, done.stderr
         assert done.stdout.split() == expected.split(), (cache, done.stdout, done.stderr)
+
+
+def test_a_zygote_started_again_has_its_own_environment(tmp_path):
+    """multiprocessing starts a dead forkserver again when a pool forks a worker from it; the
+    zygote then still runs one BLAS thread and no zygote of its own, whatever the caller's
+    environment says."""
+    out = _script(f"""
+        import signal, time
+        from pipeline import zygote
+        zygote.start(["vdop-doe", "run", STUDY])
+        from multiprocessing import forkserver
+        first = forkserver._forkserver._forkserver_pid
+        os.kill(first, signal.SIGKILL)
+        while zygote.context() is not None:
+            time.sleep(0.05)
+        from joblib.externals.loky import ProcessPoolExecutor
+        pool = ProcessPoolExecutor(max_workers=1, context=zygote._started[0])
+        probe = pool.submit(eval, "(__import__('os').getppid(), __import__('os').environ.get('OPENBLAS_NUM_THREADS'), "
+                                  "__import__('os').environ.get('{zygote.ENV_SWITCH}'))").result()
+        pool.shutdown(kill_workers=True)
+        print(json.dumps({{"pid": os.getpid(), "first": first, "second": forkserver._forkserver._forkserver_pid,
+                          "probe": probe, "caller": [os.environ.get("OPENBLAS_NUM_THREADS"),
+                                                     os.environ.get("{zygote.ENV_SWITCH}")]}}))
+        """, tmp_path)
+    assert out["second"] != out["first"] and out["probe"] == [out["second"], "1", "0"]
+    assert out["caller"] == ["4", None]
