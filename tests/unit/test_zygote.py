@@ -6,6 +6,7 @@ workers as they did."""
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 import textwrap
@@ -35,6 +36,24 @@ def test_the_zygote_is_wanted_by_vdop_doe_run_only(monkeypatch):
     assert zygote.context() is None         # this (test) process started none
 
 
+def _env(tmp_path: Path) -> dict[str, str]:
+    """A small environment for a fresh interpreter: the repository on its path, and the suite's
+    numba cache (the default, or the caller's NUMBA_CACHE_DIR, as CI sets it)."""
+    env = {"PATH": "/usr/bin:/bin", "PYTHONPATH": str(REPO), "HOME": str(tmp_path)}
+    if "NUMBA_CACHE_DIR" in os.environ:
+        env["NUMBA_CACHE_DIR"] = os.environ["NUMBA_CACHE_DIR"]
+    return env
+
+
+def _fill_cache(env: dict[str, str]) -> None:
+    """The compiled solver in numba's cache of ``env`` (compiled there if it is not yet): the
+    zygote loads it from there and never compiles it."""
+    fill = ("from pipeline.preload import WARM_PUMP; from model.params import pump_from_dict; "
+            "from model.profiles import table; from model.simulate import simulate, Scenario; "
+            "simulate(pump_from_dict(WARM_PUMP), Scenario(table([0.0, 0.05], [1e3, 1e3])), solver='fast')")
+    subprocess.run([sys.executable, "-c", fill], check=True, timeout=600, env=env, capture_output=True)
+
+
 def _script(body: str, tmp_path: Path) -> dict:
     """Run ``body`` as a script in a fresh interpreter (the repository on its path, a small study
     at STUDY); it prints one JSON object, returned here.  The script notes each start of itself
@@ -51,9 +70,10 @@ def _script(body: str, tmp_path: Path) -> dict:
     script = tmp_path / "script.py"
     script.write_text(f"import json, os, sys\nSTUDY = {str(study)!r}\nMARKS = {str(tmp_path / 'marks')!r}\n"
                       "open(MARKS, 'a').write(f'{os.getpid()}\\n')\n" + textwrap.dedent(body))
+    env = _env(tmp_path)
+    _fill_cache(env)
     done = subprocess.run([sys.executable, str(script)], cwd=tmp_path, capture_output=True, text=True, timeout=300,
-                          env={"PATH": "/usr/bin:/bin", "PYTHONPATH": str(REPO), "HOME": str(tmp_path),
-                               "OPENBLAS_NUM_THREADS": "4"})
+                          env={**env, "OPENBLAS_NUM_THREADS": "4"})
     assert done.returncode == 0, done.stdout + done.stderr
     assert "Traceback" not in done.stderr, done.stderr
     out = json.loads(done.stdout.strip().splitlines()[-1])
@@ -147,15 +167,11 @@ def test_the_preload_never_compiles(tmp_path):
     code = ("import pipeline.preload as p, model.fast as f; "
             "print(p.WARMED, len(f._run.overloads), len(f._points.overloads), 'pandas' in __import__('sys').modules)")
     for cache, expected in ((tmp_path / "cold", "False 0 0 True"), (None, "True 1 1 True")):
-        env = {"PATH": "/usr/bin:/bin", "PYTHONPATH": str(REPO), "HOME": str(tmp_path)}
+        env = _env(tmp_path)
         if cache is not None:
             env["NUMBA_CACHE_DIR"] = str(cache)
-        else:           # the suite's cache (the default, or the caller's), filled first if it is not
-            env.update({k: v for k, v in __import__("os").environ.items() if k == "NUMBA_CACHE_DIR"})
-            fill = ("from pipeline.preload import WARM_PUMP; from model.params import pump_from_dict; "
-                    "from model.profiles import table; from model.simulate import simulate, Scenario; "
-                    "simulate(pump_from_dict(WARM_PUMP), Scenario(table([0.0, 0.05], [1e3, 1e3])), solver='fast')")
-            subprocess.run([sys.executable, "-c", fill], check=True, timeout=600, env=env, capture_output=True)
+        else:           # the suite's cache, filled first if it is not
+            _fill_cache(env)
         done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, env=env)
         assert done.returncode == 0, done.stderr
         assert done.stdout.split() == expected.split(), (cache, done.stdout, done.stderr)
