@@ -62,7 +62,7 @@ def _loky(tasks: list[RunTask], jobs: int) -> Iterator[RunOutcome]:
 
 def _one_loky_worker(tasks: list[RunTask]) -> Iterator[RunOutcome]:
     """A one-worker pool of its own (not joblib's reusable one), stopped at the end."""
-    executor, _, _ = _pool(1, "fresh")
+    executor, _, _ = _pool(1, best=False)
     return _on_executor(executor, tasks, 1, lambda: None, lambda: _stop(executor))
 
 
@@ -202,21 +202,20 @@ def _forked_worker_init(go: Any) -> None:
     _GO[:] = [go]
 
 
-def _pool(workers: int, start: str) -> tuple[Any, Any, str]:
+def _pool(workers: int, best: bool) -> tuple[Any, Any, str]:
     """loky's process pool of ``workers`` workers, its go signal (None but for "fork") and how
-    its workers start (``start``, or "fresh" where that is not possible): forked from the zygote
-    ("zygote", :mod:`pipeline.zygote`), from this process ("fork"), or as fresh interpreters
-    with one BLAS/OpenMP thread ("fresh", :data:`pipeline.threads.ONE_THREAD_ENV`)."""
+    its workers start.  ``best``: forked from the zygote where it runs ("zygote",
+    :mod:`pipeline.zygote`), else from this process where that is safe ("fork",
+    :func:`fork_safe`); otherwise, and without ``best``, fresh interpreters with one BLAS/OpenMP
+    thread ("fresh", :data:`pipeline.threads.ONE_THREAD_ENV`)."""
     import multiprocessing
 
     from joblib.externals.loky import ProcessPoolExecutor
 
-    if start == "zygote":
-        context = zygote.context()
-        if context is not None:
-            return ProcessPoolExecutor(max_workers=workers, context=context), None, "zygote"
-        start = "fresh"
-    if start == "fork":     # loky forks all its workers on the first submit, before it starts a thread of its own
+    context = zygote.context() if best else None
+    if context is not None:
+        return ProcessPoolExecutor(max_workers=workers, context=context), None, "zygote"
+    if best and fork_safe():     # loky forks all its workers on the first submit, before it starts a thread of its own
         context = multiprocessing.get_context("fork")
         go = context.Event()
         return ProcessPoolExecutor(max_workers=workers, context=context, initializer=_forked_worker_init,
@@ -256,24 +255,27 @@ class Prestart:
         if backend != "loky":
             return
         workers = jobs if jobs > 0 else (os.cpu_count() or 1)
-        wanted = "zygote" if zygote.context() is not None else "fork" if fork_safe() else "fresh"
-        self.executor, self._go, self.start = _pool(workers, wanted)
+        self.executor, self._go, self.start = _pool(workers, best=True)
         at_once = max(1, _cores() - 1) if self.start == "fork" else workers
         args = [(study.pump, study.solver, os.getpid(), i >= at_once) for i in range(workers)]
         if self.start == "zygote":   # the first submit waits until the zygote has preloaded: in a thread
-            self._submitter = threading.Thread(target=self._submit, args=(args,), name="vdop-doe-prestart",
+            self._submitter = threading.Thread(target=self._submit_apart, args=(args,), name="vdop-doe-prestart",
                                                daemon=True)
             self._submitter.start()
-            return
-        with warnings.catch_warnings():     # the first submit forks; jemalloc's thread is fork-safe (above)
+        else:
+            self._submit(args)
+
+    def _submit(self, args: list[tuple]) -> None:
+        """The warm-up tasks, one per worker."""
+        with warnings.catch_warnings():     # a forked pool's first submit forks; jemalloc's thread is fork-safe
             warnings.filterwarnings("ignore", message=r".*use of fork\(\) may lead to deadlocks",
                                     category=DeprecationWarning)     # Python >= 3.12 counts every OS thread
             self._pending = [self.executor.submit(_warm_worker, *a) for a in args]
 
-    def _submit(self, args: list[tuple]) -> None:
-        """The warm-up tasks, submitted from the prestart thread (zygote workers)."""
+    def _submit_apart(self, args: list[tuple]) -> None:
+        """:meth:`_submit` in the prestart thread (zygote workers)."""
         try:
-            self._pending = [self.executor.submit(_warm_worker, *a) for a in args]
+            self._submit(args)
         except BaseException:   # noqa: BLE001 - the zygote is gone: outcomes() starts fresh workers
             self._failed = True
 

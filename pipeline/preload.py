@@ -56,14 +56,13 @@ def warm_up() -> bool:
     try:
         import numpy as np
 
-        from model import metrics
+        from model import fast, metrics
         from model.params import pump_from_dict
         from model.profiles import table
         from model.simulate import Scenario, simulate
 
         from . import backends, batches, worker  # noqa: F401 - a worker's modules
 
-        from model import fast
         if not _cached(fast._run, fast._points):
             return False
         result = simulate(pump_from_dict(WARM_PUMP, "pipeline.preload.WARM_PUMP"),

@@ -31,7 +31,7 @@ import pandas as pd
 from model import MODEL_VERSION
 from model.simulate import Scenario, SolverOptions, simulate
 
-from . import batches, store
+from . import batches, processes, store
 from .designs import RunCase
 from .store import StudyLayout
 
@@ -239,19 +239,7 @@ def _owner_alive(owner: int) -> bool:
         return True
     if _watched.get("direct"):
         return os.getppid() == owner
-    try:
-        with open(f"/proc/{owner}/stat", "rb") as fh:
-            return fh.read().rsplit(b")", 1)[1].split()[0] not in (b"Z", b"X")
-    except FileNotFoundError:
-        return False
-    except OSError:
-        try:
-            os.kill(owner, 0)
-        except ProcessLookupError:
-            return False
-        except PermissionError:
-            pass
-        return True
+    return processes.running(owner)
 
 
 def _exit_if_orphaned(owner: int | None) -> None:

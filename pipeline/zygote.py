@@ -22,16 +22,18 @@ forkserver child otherwise imports it as ``__mp_main__``: the CLI, typer, and it
 with the command's arguments, which would start another zygote): its process objects leave the
 main module out of their preparation data (:class:`_Process`).
 
-This module imports nothing but the standard library, and :mod:`multiprocessing` only when it
-starts the zygote.
+This module imports nothing but the standard library (and :mod:`pipeline.processes`), and
+:mod:`multiprocessing` only when it starts the zygote.
 """
 from __future__ import annotations
 
+import functools
 import os
 import sys
 import threading
 from typing import Any, Sequence
 
+from . import processes
 from .threads import ONE_THREAD_ENV
 
 __all__ = ["ENV_SWITCH", "PRELOAD", "start", "start_now", "context", "wanted"]
@@ -112,24 +114,16 @@ def context() -> Any | None:
         return None
     from multiprocessing import forkserver
 
-    pid = forkserver._forkserver._forkserver_pid
-    if pid is None:
-        return None
-    try:    # its state, without reaping it (multiprocessing does, when it starts another)
-        with open(f"/proc/{pid}/stat", "rb") as fh:
-            state = fh.read().rsplit(b")", 1)[1].split()[0]
-    except (OSError, IndexError):
-        return None
-    return None if state in (b"Z", b"X") else _started[0]
+    pid = forkserver._forkserver._forkserver_pid     # not reaped here: multiprocessing does, when it starts another
+    return _started[0] if pid is not None and processes.running(pid) else None
 
 
+@functools.cache
 def _context_class() -> type:
     """multiprocessing's forkserver context whose processes are :class:`_Process` (built on first
     use: multiprocessing is not imported before the zygote starts)."""
     from multiprocessing import context, popen_forkserver, spawn
 
-    if _classes:
-        return _classes[0]
     original = spawn.get_preparation_data
 
     def preparation_data(name):
@@ -163,11 +157,7 @@ def _context_class() -> type:
         Process = _Process
 
     _Process.__qualname__ = "_Process"    # pickled by reference: the zygote's child finds it (__getattr__)
-    _classes.append(_Context)
     return _Context
-
-
-_classes: list[type] = []
 
 
 def __getattr__(name: str) -> Any:
