@@ -16,7 +16,7 @@ from typing import Any, Iterator
 from model.profiles import SteadySpeeds
 from model.simulate import Scenario, simulate
 
-from . import zygote
+from . import processes, zygote
 from .store import StudyLayout
 from .study import Study
 from .threads import ONE_THREAD_ENV
@@ -87,24 +87,33 @@ def _stop(executor: Any) -> None:
 
     The calls not sent to a worker yet are taken off the pool's queue first: loky's manager
     thread would otherwise look them up after the shutdown dropped them (a KeyError traceback
-    on stderr, loky 3.4)."""
+    on stderr, loky 3.4).  Every worker the pool ever had is killed and waited for
+    (:class:`_Workers`; one that ended earlier is known by its start time, so a process that got
+    its pid since is left alone): on a broken pool the manager may have taken a worker off its
+    table and not killed it yet, and a worker forked from a zygote that was killed looks ended
+    to its pool (its status pipe went with the zygote) while it still runs."""
     import queue
     from multiprocessing.connection import wait
 
-    processes = list(executor._processes.values())
+    table = executor._processes
+    pool = list(table.values())
+    known = {pid: since for pid, since in getattr(table, "ever", {}).items() if since is not None}
+    for pid in table:                   # where start times are unknown (no /proc): the pool's own
+        known.setdefault(pid, processes.started(pid))
     try:
         while True:
             executor._work_ids.get_nowait()
     except queue.Empty:
         pass
     executor.shutdown(wait=False, kill_workers=True)
-    for process in processes:
-        try:
-            os.kill(process.pid, signal.SIGKILL)
-        except (OSError, TypeError):      # gone already; or never started (no pid)
-            pass
+    for pid, since in known.items():
+        if processes.same(pid, since):
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except OSError:             # gone in between
+                pass
     sentinels, deadline = [], time.monotonic() + 10.0
-    for process in processes:
+    for process in pool:
         try:
             sentinels.append(process.sentinel)
         except ValueError:              # never started
@@ -113,8 +122,11 @@ def _stop(executor: Any) -> None:
         try:
             ready = wait(sentinels, timeout=max(deadline - time.monotonic(), 0.0))
         except (OSError, ValueError):    # a sentinel closed by the pool in between: that worker is gone
-            return
+            break
         sentinels = [s for s in sentinels if s not in ready]
+    while time.monotonic() < deadline and any(processes.same(pid, since) for pid, since in known.items()
+                                              if since is not None):
+        time.sleep(0.002)               # a killed process runs no code, but may end a system call first
 
 
 def _dask(tasks: list[RunTask], jobs: int) -> Iterator[RunOutcome]:
@@ -214,13 +226,31 @@ def _pool(workers: int, best: bool) -> tuple[Any, Any, str]:
 
     context = zygote.context() if best else None
     if context is not None:
-        return ProcessPoolExecutor(max_workers=workers, context=context), None, "zygote"
-    if best and fork_safe():     # loky forks all its workers on the first submit, before it starts a thread of its own
+        executor, go, start = ProcessPoolExecutor(max_workers=workers, context=context), None, "zygote"
+    elif best and fork_safe():   # loky forks all its workers on the first submit, before it starts a thread of its own
         context = multiprocessing.get_context("fork")
         go = context.Event()
-        return ProcessPoolExecutor(max_workers=workers, context=context, initializer=_forked_worker_init,
-                                   initargs=(go,)), go, "fork"
-    return ProcessPoolExecutor(max_workers=workers, env=ONE_THREAD_ENV), None, "fresh"
+        executor, start = ProcessPoolExecutor(max_workers=workers, context=context, initializer=_forked_worker_init,
+                                              initargs=(go,)), "fork"
+    else:
+        executor, go, start = ProcessPoolExecutor(max_workers=workers, env=ONE_THREAD_ENV), None, "fresh"
+    executor._processes = _Workers()      # before the first submit: loky's manager thread shares this table
+    return executor, go, start
+
+
+class _Workers(dict):
+    """A loky pool's table of its workers (pid: process) that keeps every pid it was given, with
+    the process's start time (``ever``).  On a broken pool loky's manager thread fails the
+    calls first and then takes each worker off the table before it kills it: :func:`_stop`,
+    called as soon as a call fails, still finds them all there."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.ever: dict[int, int | None] = {}
+
+    def __setitem__(self, pid: int, process: Any) -> None:
+        self.ever[pid] = processes.started(pid)
+        super().__setitem__(pid, process)
 
 
 def _cores() -> int:

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import os
 
-__all__ = ["running"]
+__all__ = ["running", "started", "same"]
 
 
 def running(pid: int) -> bool:
@@ -26,3 +26,31 @@ def running(pid: int) -> bool:
         except PermissionError:
             pass
         return True
+
+
+def _stat(pid: int) -> list[bytes] | None:
+    """The fields of /proc/<pid>/stat after the command name (state first), or None."""
+    try:
+        with open(f"/proc/{pid}/stat", "rb") as fh:
+            return fh.read().rsplit(b")", 1)[1].split()
+    except (OSError, IndexError):
+        return None
+
+
+def started(pid: int) -> int | None:
+    """When process ``pid`` started (clock ticks since boot, /proc/<pid>/stat field 22): with its
+    pid, it names one process, not a later one that got the pid again; None where unknown."""
+    fields = _stat(pid)
+    try:
+        return int(fields[19]) if fields else None
+    except (IndexError, ValueError):
+        return None
+
+
+def same(pid: int, since: int | None) -> bool:
+    """Whether the process that had ``pid`` and started at ``since`` (:func:`started`) still runs
+    (a zombie counting as gone); with ``since`` None, whether any process ``pid`` runs."""
+    if since is None:
+        return running(pid)
+    fields = _stat(pid)
+    return bool(fields) and len(fields) > 19 and fields[0] not in (b"Z", b"X") and fields[19] == b"%d" % since
