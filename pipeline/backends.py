@@ -5,6 +5,7 @@ where that is safe (:func:`fork_safe`).
 """
 from __future__ import annotations
 
+import gc
 import os
 import signal
 import sys
@@ -95,10 +96,10 @@ def _stop(executor: Any) -> None:
     import queue
     from multiprocessing.connection import wait
 
-    table = executor._processes
+    table = executor._processes         # loky's manager thread changes it meanwhile: copied at once (in C)
     pool = list(table.values())
-    known = {pid: since for pid, since in getattr(table, "ever", {}).items() if since is not None}
-    for pid in table:                   # where start times are unknown (no /proc): the pool's own
+    known = {pid: since for pid, since in list(getattr(table, "ever", {}).items()) if since is not None}
+    for pid in list(table):             # where start times are unknown (no /proc): the pool's own
         known.setdefault(pid, processes.started(pid))
     try:
         while True:
@@ -153,7 +154,10 @@ def _warm_worker(pump: Any, solver: str, owner_pid: int | None = None, after_go:
     solver's clock callback is compiled on its first call, ~0.1 s); its result is thrown away,
     and a failure here only means that the first real run pays the loading instead.  The worker
     watches the study's process from now on (:func:`watch_owner`).  ``after_go``: a forked
-    worker waits for its pool's go signal first (:class:`Prestart`).
+    worker waits for its pool's go signal first (:class:`Prestart`).  What the worker holds
+    then -- the modules, the compiled code -- is frozen for Python's garbage collector
+    (:func:`gc.freeze`): it is never garbage, and loky collects all generations after a
+    worker's first call (to measure its memory), ~0.07 s otherwise before the first run.
     """
     from model.profiles import table
 
@@ -166,6 +170,7 @@ def _warm_worker(pump: Any, solver: str, owner_pid: int | None = None, after_go:
         pass
     if _GO:
         _GO[0].set()
+    gc.freeze()     # loky collects all generations after a worker's first call: not over the imports again (~0.07 s)
     return os.getpid()
 
 

@@ -11,6 +11,7 @@ traceback).
 from __future__ import annotations
 
 import errno
+import gc
 import re
 import signal
 import sys
@@ -24,6 +25,8 @@ from .threads import one_thread
 
 one_thread()     # before numpy is loaded: the workers forked from this process inherit its BLAS pool
 zygote.start()   # `vdop-doe run`: the workers' zygote preloads on another core while this process imports
+if zygote.wanted(sys.argv):   # no garbage collection until the runs start (_collect_from_now)
+    gc.disable()
 
 import click  # noqa: E402 - after one_thread()
 import pandas as pd  # noqa: E402
@@ -92,6 +95,16 @@ class _Commands(TyperGroup):
             typer.echo("this is a bug in vdop-doe: please report it with the command line and the traceback "
                        "above (finished runs are kept)", err=True)
             raise typer.Exit(EXIT_BUG) from None
+
+
+def _collect_from_now() -> None:
+    """Python's garbage collector on again, for what is made from now on: ``vdop-doe run`` keeps
+    it off while it imports and expands the study -- hundreds of thousands of objects that live
+    as long as the command, which each full pass would traverse again (~0.1 s before the first
+    run is handed out) -- and freezes those (:func:`gc.freeze`) when the runs start."""
+    if not gc.isenabled():
+        gc.freeze()
+        gc.enable()
 
 
 def _lost_workers(err: BaseException) -> str | None:
@@ -215,6 +228,7 @@ def run(
             raise _fail(f"{study_file}: {err}") from None
     try:
         if layout is None:      # --out s3://bucket/prefix: the workers put the runs into the object store
+            _collect_from_now()
             outcome = run_study_objectstore(study, store_url, jobs=jobs, scheduler=scheduler, force=force,
                                             rerun_failed=rerun_failed, argv=sys.argv)
         else:
@@ -222,7 +236,8 @@ def run(
                                   rerun_failed=rerun_failed, backend=backend.value, recordings=not no_rrd,
                                   rrd_per_run=rrd_per_run or None,
                                   overview=OverviewOptions(max_runs=rrd_max_runs, decimate_to=rrd_decimate),
-                                  argv=sys.argv, scheduler=scheduler, workers_write=workers_write)
+                                  argv=sys.argv, scheduler=scheduler, workers_write=workers_write,
+                                  on_start=_collect_from_now)
     except (StudyError, LockError, StoreURLError) as err:
         raise _fail(str(err)) from None
     except _cluster_errors() as err:

@@ -8,16 +8,24 @@ a failure here (of any kind) only means that the workers load it themselves.  A 
 has the compressible spring chamber or the gallery volume has another compiled solver, which its
 workers still load on their warm-up (:func:`pipeline.backends._warm_worker`).
 
+Python's garbage collector is off during the preload (there is little garbage to find among the
+modules it loads, and each full pass over them costs ~0.05 s on the zygote's way to being
+ready), and what the preload made is then frozen (:func:`gc.freeze`): a worker forked from the
+zygote never traverses it (loky collects all generations after a worker's first call, to
+measure its memory: ~0.07 s otherwise, between the worker's warm-up and its first run).
+
 Ctrl-C during the preload must not end the zygote with a traceback on the terminal: the command
 itself handles it.  So SIGINT is ignored here, and the workers forked from the zygote inherit
 that; the command stops them itself (:func:`pipeline.backends._stop`).
 """
 from __future__ import annotations
 
+import gc
 import os
 import signal
 
 signal.signal(signal.SIGINT, signal.SIG_IGN)
+gc.disable()   # the preload makes ~160 k lasting objects: Python's collector would traverse them ~3 times (~0.15 s)
 
 # a representative 4-state pump (configs/pumps/reference.yaml's values): the warm-up loads the
 # compiled code of its layout; its numbers do not matter
@@ -78,3 +86,5 @@ def warm_up() -> bool:
 
 
 WARMED = warm_up()
+gc.freeze()    # the workers forked from here never traverse what the preload made (nor copy its pages for it)
+gc.enable()

@@ -14,7 +14,7 @@ import os
 import sys
 import time
 from dataclasses import dataclass, field
-from typing import Any, Iterable, TextIO
+from typing import Any, Callable, Iterable, TextIO
 
 import pandas as pd
 
@@ -67,7 +67,7 @@ def run_study(study: Study, layout: StudyLayout, *, jobs: int | None = None, for
               rrd_per_run: bool | None = None, overview: OverviewOptions | None = None,
               progress: TextIO | None = sys.stderr, argv: list[str] | None = None,
               prestart: Prestart | None = None, scheduler: str | None = None,
-              workers_write: bool = False) -> StudyOutcome:
+              workers_write: bool = False, on_start: Callable[[], None] | None = None) -> StudyOutcome:
     """Execute the runs of ``study`` that are not done and rebuild its results folder.
 
     ``recordings`` False skips every .rrd; ``rrd_per_run`` None follows the study (default: per-run
@@ -76,7 +76,8 @@ def run_study(study: Study, layout: StudyLayout, *, jobs: int | None = None, for
     :func:`run_checked` starts it before the study is expanded); it is closed here.  ``backend`` "dask": on the
     cluster of ``scheduler`` (an address; None: a local cluster), whose workers send each run back
     for this process to store, or, with ``workers_write``, write into the folder themselves (it is
-    then on a file system they share; :mod:`pipeline.cluster`).  KeyboardInterrupt is
+    then on a file system they share; :mod:`pipeline.cluster`).  ``on_start()`` is called once the
+    study is planned and its manifest written, just before the first run is handed out.  KeyboardInterrupt is
     absorbed into ``interrupted=True`` after the results folder is made consistent; other errors
     propagate.
     """
@@ -119,6 +120,8 @@ def run_study(study: Study, layout: StudyLayout, *, jobs: int | None = None, for
         outcome.foreign = len(store.foreign_files(layout))
         store.write_manifest(layout, {**manifest, "complete": False})
         complete = False
+        if on_start is not None:
+            on_start()
         try:
             for result in outcomes(tasks, jobs, backend, layout, scheduler, workers_write, prestart):
                 outcome.executed += 1

@@ -283,3 +283,16 @@ def test_a_staggered_warm_up_waits_for_the_go_signal_and_passes_it_on(small, mon
     go.clear()
     backends._warm_worker(small.pump, small.solver, None, False)  # not staggered: starts at once ...
     assert go.is_set()                                             # ... and, warm, lets the others go
+
+
+def test_on_start_is_called_once_the_study_is_planned_and_before_the_first_run(doe, small):
+    layout = StudyLayout(doe.tmp_path / "out")
+    seen = []
+
+    def on_start():
+        seen.append((layout.manifest.exists(), layout.design_parquet.exists(),
+                     len(store.read_index(layout))))
+
+    outcome = run_study(small, layout, backend="inline", recordings=False, progress=None, on_start=on_start)
+    assert outcome.executed == len(small.run_cases()) > 0
+    assert seen == [(True, True, 0)]

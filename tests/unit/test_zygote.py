@@ -82,10 +82,12 @@ def _script(body: str, tmp_path: Path) -> dict:
 
 
 # what a worker reports about itself: its parent, whether the zygote's preload (and its warm-up
-# run) is in it, and its BLAS thread count
+# run) is in it, its BLAS thread count, and whether the garbage collector runs and has the
+# preload's objects frozen
 _PROBE = ("(__import__('os').getppid(), 'pipeline.preload' in __import__('sys').modules, "
           "getattr(__import__('sys').modules.get('pipeline.preload'), 'WARMED', None), "
-          "__import__('os').environ.get('OPENBLAS_NUM_THREADS'))")
+          "__import__('os').environ.get('OPENBLAS_NUM_THREADS'), "
+          "__import__('gc').isenabled(), __import__('gc').get_freeze_count())")
 
 
 def test_workers_are_forked_warm_from_a_one_thread_zygote(tmp_path):
@@ -111,6 +113,7 @@ def test_workers_are_forked_warm_from_a_one_thread_zygote(tmp_path):
         study = load_study(__import__("pathlib").Path(STUDY))
         pre = backends.Prestart(study, 2, "loky")
         warmed = sorted(pre.wait())
+        workers = {{p: int(open(f"/proc/{{p}}/stat").read().rsplit(")", 1)[1].split()[1]) for p in pre.executor._processes}}
         probes = [pre.executor.submit(eval, {_PROBE!r}).result() for _ in range(6)]
         from model.simulate import simulate
         rc = study.run_cases()[1]
@@ -120,18 +123,20 @@ def test_workers_are_forked_warm_from_a_one_thread_zygote(tmp_path):
                 and theirs.metrics.pop("wall_time_s") > 0 and mine.metrics.keys() == theirs.metrics.keys()
                 and all(str(mine.metrics[k]) == str(theirs.metrics[k]) for k in mine.metrics))
         pre.close()
-        alive = [p for p in warmed if os.path.exists(f"/proc/{{p}}")
+        alive = [p for p in workers if os.path.exists(f"/proc/{{p}}")
                  and open(f"/proc/{{p}}/stat").read().rsplit(")", 1)[1].split()[0] not in "ZX"]
         print(json.dumps({{"pid": os.getpid(), "started": started, "start": pre.start, "caller_env": caller_env,
                           "server_env": [server_env.get("OPENBLAS_NUM_THREADS"), server_env.get(zygote.ENV_SWITCH)], "server": server,
-                          "warmed": warmed, "probes": probes, "alive": alive,
+                          "warmed": warmed, "workers": workers, "probes": probes, "alive": alive,
                           "same": same}}))
         """, tmp_path)
     assert out["started"] and out["start"] == "zygote"
     assert out["caller_env"] == "4" and out["server_env"] == ["1", "0"]
-    assert len(out["warmed"]) == 2
-    for parent, preloaded, warmed, threads in out["probes"]:
+    assert len(out["workers"]) == 2 and set(out["workers"].values()) == {out["server"]}     # the zygote's children
+    assert out["warmed"] and {str(p) for p in out["warmed"]} <= set(out["workers"])      # one may warm up twice
+    for parent, preloaded, warmed, threads, collecting, frozen in out["probes"]:
         assert parent == out["server"] and preloaded and warmed and threads == "1"
+        assert collecting and frozen > 50_000      # the preload's modules: never traversed by the collector
     assert out["same"]
     assert out["alive"] == []       # close() stopped them
 
@@ -201,3 +206,26 @@ def test_a_zygote_started_again_has_its_own_environment(tmp_path):
         """, tmp_path)
     assert out["second"] != out["first"] and out["probe"] == [out["second"], "1", "0"]
     assert out["caller"] == ["4", None]
+
+
+def test_vdop_doe_run_collects_no_garbage_until_the_runs_start(tmp_path):
+    """``vdop-doe run`` keeps Python's garbage collector off while it imports and expands the
+    study, and turns it on, with what it holds by then frozen, when the runs start
+    (``on_start``); another command leaves it alone."""
+    code = textwrap.dedent("""\
+        import gc, json, sys
+        sys.argv = [sys.argv[0]] + sys.argv[1:]
+        from pipeline import cli
+        off = not gc.isenabled()
+        cli._collect_from_now()
+        print(json.dumps([off, gc.isenabled(), gc.get_freeze_count()]))
+        """)
+    env = {**_env(tmp_path), "VDOP_DOE_ZYGOTE": "1"}
+    seen = {}
+    for command in ("run", "show"):
+        done = subprocess.run([sys.executable, "-c", code, command, "--help"], cwd=tmp_path, capture_output=True,
+                              text=True, timeout=120, env=env)
+        assert done.returncode == 0, done.stderr
+        seen[command] = json.loads(done.stdout.strip().splitlines()[-1])
+    assert seen["run"][:2] == [True, True] and seen["run"][2] > 50_000
+    assert seen["show"] == [False, True, 0]
