@@ -90,16 +90,21 @@ def _coerce_number(key: str, value: Any, meta: Mapping[str, Any]):
     return value
 
 
+@functools.cache
+def _checked_fields(cls: type) -> tuple[tuple[str, str, Mapping[str, Any]], ...]:
+    """(name, dotted key, range) of each numeric field of a section class, worked out once (a
+    study's expansion checks a section for each of its thousands of runs)."""
+    return tuple((f.name, f"{cls._section}.{f.name}", f.metadata) for f in dataclasses.fields(cls) if "lo" in f.metadata)
+
+
 class _Checked:
     """Mixin: coerce and range-check every numeric field on creation."""
 
     _section = ""
 
     def __post_init__(self):
-        for f in dataclasses.fields(self):
-            if "lo" in f.metadata:
-                key = f"{self._section}.{f.name}"
-                object.__setattr__(self, f.name, _coerce_number(key, getattr(self, f.name), f.metadata))
+        for name, key, meta in _checked_fields(type(self)):
+            object.__setattr__(self, name, _coerce_number(key, getattr(self, name), meta))
 
 
 @dataclass(frozen=True, kw_only=True)
