@@ -214,8 +214,12 @@ _GO_WAIT_S = 30.0       # a worker waits for it at most this long
 def _forked_worker_init(go: Any) -> None:
     """A forked worker drops the study process's SIGTERM handler -- it ends on SIGTERM, as a
     fresh worker does (the handler turns SIGTERM into an interruption of the study) -- and keeps
-    its pool's go signal."""
+    its pool's go signal.  Python's garbage collector runs in it, also where the study's process
+    has it off for now (``vdop-doe run`` while it expands the study), never over what it was
+    forked with (frozen)."""
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    gc.freeze()
+    gc.enable()
     _GO[:] = [go]
 
 

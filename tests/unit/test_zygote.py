@@ -165,6 +165,31 @@ def test_without_a_living_zygote_the_workers_start_as_before(tmp_path):
     assert out["ok"] == 3
 
 
+def test_workers_forked_from_a_process_without_garbage_collection_collect(tmp_path):
+    """``vdop-doe run`` keeps the garbage collector off while it expands the study; workers
+    forked from it (no zygote) run it, with what they were forked with frozen."""
+    out = _script("""
+        os.environ["OPENBLAS_NUM_THREADS"] = "1"          # so that forking is safe
+        import gc
+        gc.disable()
+        from pipeline import backends
+        from pipeline.study import load_study
+        study = load_study(__import__("pathlib").Path(STUDY))
+        pre = backends.Prestart(study, 2, "loky")
+        pre.wait()
+        probes = [pre.executor.submit(eval, "(__import__('os').getpid(), __import__('gc').isenabled(), "
+                                            "__import__('gc').get_freeze_count())").result() for _ in range(6)]
+        workers = sorted(pre.executor._processes)
+        pre.close()
+        print(json.dumps({"pid": os.getpid(), "start": pre.start, "probes": probes, "workers": workers,
+                          "here": gc.isenabled()}))
+        """, tmp_path)
+    assert out["start"] == "fork" and not out["here"]
+    assert len(out["workers"]) == 2
+    for pid, collecting, frozen in out["probes"]:
+        assert pid in out["workers"] and collecting and frozen > 50_000
+
+
 def test_the_preload_never_compiles(tmp_path):
     """On a cold numba cache (a fresh install, changed kernels) the zygote loads the modules but
     compiles nothing: a study that does not use the fast solver must not wait a minute for it,
