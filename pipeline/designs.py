@@ -348,6 +348,42 @@ def _json(value: Any) -> str:
     return json.dumps(value, sort_keys=True, separators=(",", ":"), allow_nan=False)
 
 
+def _numbers_json(values: Mapping[str, Any]) -> str | None:
+    """``_json(_canonical(values))`` of a flat mapping -- a pump section -- under plain keys, of
+    finite ints and floats (json writes a float as ``float.__repr__``), lists of them, strings,
+    booleans and None, written directly, ~4x faster; None for anything else (the general path
+    writes it, or refuses it)."""
+    parts = []
+    for key in sorted(values):
+        if not (key.isascii() and key.isidentifier()):
+            return None
+        text = _scalar_json(values[key])
+        if text is None:
+            value = values[key]
+            if type(value) not in (list, tuple):
+                return None
+            items = [_scalar_json(v) if type(v) in (int, float) else None for v in value]
+            if None in items:
+                return None
+            text = "[" + ",".join(items) + "]"
+        parts.append(f'"{key}":{text}')
+    return "{" + ",".join(parts) + "}"
+
+
+def _scalar_json(value: Any) -> str | None:
+    kind = type(value)
+    if kind is float or kind is int:
+        value = float(value)
+        return float.__repr__(value) if math.isfinite(value) else None
+    if value is None:
+        return "null"
+    if kind is bool:
+        return "true" if value else "false"
+    if kind is str:
+        return json.dumps(value)
+    return None
+
+
 def _digest(payload: str) -> str:
     return hashlib.sha256(payload.encode()).hexdigest()[:16]
 
@@ -380,7 +416,10 @@ class _RunIds:
     @staticmethod
     def _section(pump: Pump, name: str) -> str | None:
         values = section_dict(pump, name)
-        return None if values is None else _json(_canonical(values))
+        if values is None:
+            return None
+        text = _numbers_json(values)
+        return text if text is not None else _json(_canonical(values))
 
     def __call__(self, pump: Pump) -> str:
         parts = []
