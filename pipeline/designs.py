@@ -351,8 +351,8 @@ def _json(value: Any) -> str:
 def _numbers_json(values: Mapping[str, Any]) -> str | None:
     """``_json(_canonical(values))`` of a flat mapping -- a pump section -- under plain keys, of
     finite ints and floats (json writes a float as ``float.__repr__``), lists of them, strings,
-    booleans and None, written directly, ~4x faster; None for anything else (the general path
-    writes it, or refuses it)."""
+    booleans and None, written directly (1.5-2.3x faster on the shipped pump's sections); None for
+    anything else (the general path writes it, or refuses it)."""
     parts = []
     for key in sorted(values):
         if not (key.isascii() and key.isidentifier()):
