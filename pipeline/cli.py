@@ -24,9 +24,11 @@ from . import zygote
 from .threads import one_thread
 
 one_thread()     # before numpy is loaded: the workers forked from this process inherit its BLAS pool
-zygote.start()   # `vdop-doe run`: the workers' zygote preloads on another core while this process imports
-if zygote.wanted(sys.argv):   # no garbage collection until the runs start (_collect_from_now)
-    gc.disable()
+# the command itself (`vdop-doe ...`, `python -m pipeline.cli ...`), not a program that imports this module
+_COMMAND = __name__ == "__main__" or (bool(sys.argv) and Path(sys.argv[0]).name == "vdop-doe")
+if _COMMAND and zygote.wanted(sys.argv):
+    zygote.start()   # `vdop-doe run`: the workers' zygote preloads on another core while this process imports
+    gc.disable()     # no garbage collection until the runs start (_collect_from_now)
 
 import click  # noqa: E402 - after one_thread()
 import pandas as pd  # noqa: E402

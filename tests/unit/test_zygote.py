@@ -236,21 +236,24 @@ def test_a_zygote_started_again_has_its_own_environment(tmp_path):
 def test_vdop_doe_run_collects_no_garbage_until_the_runs_start(tmp_path):
     """``vdop-doe run`` keeps Python's garbage collector off while it imports and expands the
     study, and turns it on, with what it holds by then frozen, when the runs start
-    (``on_start``); another command leaves it alone."""
+    (``on_start``); another command, or another program that imports the CLI's module, leaves it
+    alone (and starts no zygote)."""
     code = textwrap.dedent("""\
         import gc, json, sys
-        sys.argv = [sys.argv[0]] + sys.argv[1:]
-        from pipeline import cli
+        sys.argv = [sys.argv[1]] + sys.argv[2:]
+        from pipeline import cli, zygote
         off = not gc.isenabled()
         cli._collect_from_now()
-        print(json.dumps([off, gc.isenabled(), gc.get_freeze_count()]))
+        print(json.dumps([off, gc.isenabled(), gc.get_freeze_count(), bool(zygote._started)]))
         """)
     env = {**_env(tmp_path), "VDOP_DOE_ZYGOTE": "1"}
     seen = {}
-    for command in ("run", "show"):
-        done = subprocess.run([sys.executable, "-c", code, command, "--help"], cwd=tmp_path, capture_output=True,
-                              text=True, timeout=120, env=env)
+    for program, command in (("vdop-doe", "run"), ("vdop-doe", "show"), ("my_script.py", "run")):
+        done = subprocess.run([sys.executable, "-c", code, program, command, "--help"], cwd=tmp_path,
+                              capture_output=True, text=True, timeout=120, env=env)
         assert done.returncode == 0, done.stderr
-        seen[command] = json.loads(done.stdout.strip().splitlines()[-1])
-    assert seen["run"][:2] == [True, True] and seen["run"][2] > 50_000
-    assert seen["show"] == [False, True, 0]
+        seen[program, command] = json.loads(done.stdout.strip().splitlines()[-1])
+    assert seen["vdop-doe", "run"][:2] == [True, True] and seen["vdop-doe", "run"][2] > 50_000
+    assert seen["vdop-doe", "run"][3]                              # and the zygote started
+    assert seen["vdop-doe", "show"] == [False, True, 0, False]
+    assert seen["my_script.py", "run"] == [False, True, 0, False]
