@@ -133,7 +133,7 @@ def cluster(tmp_path_factory, s3):
 
 
 # eight speed steps (~0.6 s a run): time for a worker to join while the study runs
-LONG_STEPS = {"kind": "steps", "times_s": list(range(8)), "speeds_rpm": [1500, 2500] * 4, "duration_s": 8}
+LONG_STEPS = {"kind": "steps", "times_s": list(range(12)), "speeds_rpm": [1500, 2500] * 6, "duration_s": 12}   # runs long enough for a late worker to start under load
 
 
 def loky_run(doe, profile=None) -> Path:
