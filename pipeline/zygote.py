@@ -48,7 +48,7 @@ _MAIN_KEYS = ("init_main_from_name", "init_main_from_path")
 def wanted(argv: Sequence[str]) -> bool:
     """Whether a command line ``argv`` (sys.argv) starts a study's workers here: ``vdop-doe run
     ...`` on Linux, not on another backend than loky (``--backend dask``: the cluster's workers),
-    the zygote not turned off."""
+    nor for its help (``--help``), the zygote not turned off."""
     if not (sys.platform.startswith("linux") and len(argv) > 1 and argv[1] == "run"
             and os.environ.get(ENV_SWITCH, "1") != "0"):
         return False
@@ -56,6 +56,8 @@ def wanted(argv: Sequence[str]) -> bool:
     for i, arg in enumerate(args):
         if arg == "--":
             break
+        if arg in ("--help", "-h"):        # only the command's help: nothing runs
+            return False
         backend = args[i + 1] if arg == "--backend" and i + 1 < len(args) else (
             arg.split("=", 1)[1] if arg.startswith("--backend=") else None)
         if backend is not None and backend != "loky":

@@ -30,6 +30,9 @@ def test_the_zygote_is_wanted_by_vdop_doe_run_only(monkeypatch):
     assert zygote.wanted(["vdop-doe", "run", "study.yaml", "--backend", "loky"])
     assert not zygote.wanted(["vdop-doe", "run", "study.yaml", "--backend", "dask"])
     assert not zygote.wanted(["vdop-doe", "run", "--backend=dask", "study.yaml"])
+    assert not zygote.wanted(["vdop-doe", "run", "--help"])           # nothing runs
+    assert not zygote.wanted(["vdop-doe", "run", "study.yaml", "-h"])
+    assert zygote.wanted(["vdop-doe", "run", "study.yaml", "--", "--help"])   # a value, not the option
     monkeypatch.setenv(zygote.ENV_SWITCH, "0")
     assert not zygote.wanted(["vdop-doe", "run", "study.yaml"])
     assert not zygote.start(["vdop-doe", "run", "study.yaml"])
@@ -249,7 +252,7 @@ def test_vdop_doe_run_collects_no_garbage_until_the_runs_start(tmp_path):
     env = {**_env(tmp_path), "VDOP_DOE_ZYGOTE": "1"}
     seen = {}
     for program, command in (("vdop-doe", "run"), ("vdop-doe", "show"), ("my_script.py", "run")):
-        done = subprocess.run([sys.executable, "-c", code, program, command, "--help"], cwd=tmp_path,
+        done = subprocess.run([sys.executable, "-c", code, program, command, "study.yaml"], cwd=tmp_path,
                               capture_output=True, text=True, timeout=120, env=env)
         assert done.returncode == 0, done.stderr
         seen[program, command] = json.loads(done.stdout.strip().splitlines()[-1])
