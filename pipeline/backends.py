@@ -97,10 +97,9 @@ def _stop(executor: Any) -> None:
     from multiprocessing.connection import wait
 
     table = executor._processes         # loky's manager thread changes it meanwhile: copied at once (in C)
-    pool = list(table.values())
-    known = {pid: since for pid, since in list(getattr(table, "ever", {}).items()) if since is not None}
-    for pid in list(table):             # where start times are unknown (no /proc): the pool's own
-        known.setdefault(pid, processes.started(pid))
+    pool, current = list(table.values()), list(table)
+    # pid: start time; a pid without one (no /proc) only while the pool still has it
+    known = {pid: since for pid, since in list(table.ever.items()) if since is not None or pid in current}
     try:
         while True:
             executor._work_ids.get_nowait()

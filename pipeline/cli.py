@@ -27,8 +27,8 @@ one_thread()     # before numpy is loaded: the workers forked from this process 
 # the command itself (`vdop-doe ...`, `python -m pipeline.cli ...`), not a program that imports this module
 _COMMAND = __name__ == "__main__" or (bool(sys.argv) and Path(sys.argv[0]).name == "vdop-doe")
 if _COMMAND and zygote.wanted(sys.argv):
-    zygote.start()   # `vdop-doe run`: the workers' zygote preloads on another core while this process imports
-    gc.disable()     # no garbage collection until the runs start (_collect_from_now)
+    zygote.start_now()   # `vdop-doe run`: the workers' zygote preloads on another core while this process imports
+    gc.disable()         # no garbage collection until the runs start (_collect_from_now)
 
 import click  # noqa: E402 - after one_thread()
 import pandas as pd  # noqa: E402

@@ -13,28 +13,32 @@ __all__ = ["running", "started", "same"]
 def running(pid: int) -> bool:
     """Whether process ``pid`` runs: its /proc entry, a zombie (exited, not reaped yet) counting
     as gone; where /proc cannot be read, whether a signal 0 reaches it."""
+    fields = _stat(pid)
+    if fields is not None:
+        return _alive(fields)
     try:
-        with open(f"/proc/{pid}/stat", "rb") as fh:
-            return fh.read().rsplit(b")", 1)[1].split()[0] not in (b"Z", b"X")
-    except FileNotFoundError:
+        os.kill(pid, 0)
+    except ProcessLookupError:
         return False
-    except (OSError, IndexError):
-        try:
-            os.kill(pid, 0)
-        except ProcessLookupError:
-            return False
-        except PermissionError:
-            pass
-        return True
+    except PermissionError:
+        pass
+    return True
 
 
 def _stat(pid: int) -> list[bytes] | None:
-    """The fields of /proc/<pid>/stat after the command name (state first), or None."""
+    """The fields of /proc/<pid>/stat after the command name (state first); [] where there is no
+    such process; None where /proc cannot tell."""
     try:
         with open(f"/proc/{pid}/stat", "rb") as fh:
             return fh.read().rsplit(b")", 1)[1].split()
+    except FileNotFoundError:
+        return []
     except (OSError, IndexError):
         return None
+
+
+def _alive(fields: list[bytes]) -> bool:
+    return bool(fields) and fields[0] not in (b"Z", b"X")
 
 
 def started(pid: int) -> int | None:
@@ -53,4 +57,4 @@ def same(pid: int, since: int | None) -> bool:
     if since is None:
         return running(pid)
     fields = _stat(pid)
-    return bool(fields) and len(fields) > 19 and fields[0] not in (b"Z", b"X") and fields[19] == b"%d" % since
+    return bool(fields) and _alive(fields) and len(fields) > 19 and fields[19] == b"%d" % since
