@@ -216,14 +216,59 @@ def _ranks(a: np.ndarray) -> np.ndarray:
     return rankdata(a, axis=0)
 
 
+class ResampleRanks:
+    """``scipy.stats.rankdata(a[d], axis=0)`` (average ranks of ties) of resamples ``d`` of the
+    rows of ``a``, from one sort of ``a``.
+
+    In a resample a row's value ranks after every drawn value below it and in the middle of its
+    own ties: rank = (number drawn below) + (number drawn equal + 1) / 2.  Ties in ``a`` are
+    numbered once per column (their place in the sorted column), so a resample costs a count of
+    those numbers and a cumulative sum, O(n), instead of a sort, O(n log n).  The ranks are sums
+    of integers and halves, exact in float64, so they equal scipy's to the bit (tested).  A
+    column that holds NaN is ranked by scipy (NaN throughout, its policy).
+    """
+
+    def __init__(self, a: np.ndarray):
+        self.a = np.asarray(a, dtype=np.float64)
+        n, m = self.a.shape
+        order = np.argsort(self.a, axis=0, kind="stable")
+        ordered = np.take_along_axis(self.a, order, axis=0)
+        first = np.ones((n, m), dtype=bool)          # where a new value starts in each sorted column
+        first[1:] = ordered[1:] != ordered[:-1]
+        number = np.cumsum(first, axis=0) - 1        # the value's number within its column
+        groups = number[-1] + 1 if n else np.zeros(m, dtype=np.intp)
+        self.offsets = np.concatenate([[0], np.cumsum(groups)[:-1]]).astype(np.intp)
+        tie = np.empty((n, m), dtype=np.intp)        # each row's value number, unique over all columns
+        np.put_along_axis(tie, order, number + self.offsets, axis=0)
+        self.tie = np.ascontiguousarray(tie.T)       # (m, n): a column's numbers side by side
+        self.total = int(groups.sum())
+        self.column_of = np.repeat(np.arange(m), groups)
+        self.nan = np.isnan(self.a).any(axis=0)
+
+    def __call__(self, draw: np.ndarray) -> np.ndarray:
+        tie = np.take(self.tie, draw, axis=1)         # (m, n), C order
+        drawn = np.bincount(tie.ravel(), minlength=self.total)
+        below = np.cumsum(drawn) - drawn             # drawn values below each value, over all columns
+        below -= below[self.offsets][self.column_of]  # ... within its own column
+        rank = (below + 1) + (drawn - 1) / 2.0
+        out = rank[tie].T      # column-major, as scipy returns it: the sums over runs add in its order
+        if self.nan.any():
+            out[:, self.nan] = _ranks(self.a[draw][:, self.nan])
+        return out
+
+
 def _prcc_once(x: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """PRCC of each factor with each output column ``(k, columns)`` (ranks, then residuals).
+    """PRCC of each factor with each output column ``(k, columns)`` (ranks, then residuals)."""
+    return _prcc_of_ranks(_ranks(x), _ranks(y))
+
+
+def _prcc_of_ranks(rx: np.ndarray, ry: np.ndarray) -> np.ndarray:
+    """PRCC from the factors' ranks ``rx`` and the outputs' ranks ``ry``.
 
     From the definition rather than the inverse of the rank correlation matrix: an output that is
     an exact monotone function of one factor (cracking speed of the spool preload) makes that
     matrix singular, the residuals are still well defined (PRCC = +-1).
     """
-    rx, ry = _ranks(x), _ranks(y)
     rx, ry = rx - rx.mean(axis=0), ry - ry.mean(axis=0)      # centred: the fits need no intercept
     n, k = rx.shape
     out = np.empty((k, ry.shape[1]))
@@ -256,7 +301,8 @@ def prcc(x, y, *, resamples: int = 1000, conf_level: float = 0.95, seed: int = 0
         raise ValueError(f"PRCC of {k} factors needs at least {k + 3} runs, got {n}")
     value = _prcc_once(x, y)
     draws = np.random.default_rng(seed).integers(n, size=(resamples, n))
-    boot = np.stack([_prcc_once(x[d], y[d]) for d in draws])
+    rank_x, rank_y = ResampleRanks(x), ResampleRanks(y)
+    boot = np.stack([_prcc_of_ranks(rank_x(d), rank_y(d)) for d in draws])
     with warnings.catch_warnings():   # a rare 0/1 output can be constant in every resample: NaN
         warnings.simplefilter("ignore", RuntimeWarning)
         conf = z_value(conf_level) * np.nanstd(boot, axis=0, ddof=1)

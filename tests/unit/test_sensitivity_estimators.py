@@ -113,6 +113,37 @@ def test_prcc_equals_the_inverse_correlation_formula_and_has_the_signs_of_the_mo
     assert abs(out.value[2, 0]) <= out.conf[2, 0]
 
 
+def test_resample_ranks_equal_scipys_rankdata_of_the_resample_to_the_bit():
+    # ties (integer levels, rounded values), a NaN column and a column drawn without its NaN
+    from scipy.stats import rankdata
+
+    rng = np.random.default_rng(8)
+    n = 500
+    a = np.column_stack([rng.random(n), rng.integers(0, 3, n).astype(float), np.round(rng.normal(size=n), 1),
+                         np.full(n, 2.5), rng.random(n)])
+    a[7, 4] = np.nan
+    ranks = est.ResampleRanks(a)
+    draws = [rng.integers(n, size=n) for _ in range(6)] + [np.delete(np.arange(n), 7)]
+    for d in draws:
+        got, want = ranks(d), rankdata(a[d], axis=0)
+        assert np.array_equal(got, want, equal_nan=True)
+        assert got.strides == want.strides     # the same memory order: the sums over runs add alike
+    assert np.isnan(ranks(np.arange(n))[:, 4]).all() and not np.isnan(ranks(draws[-1])).any()
+
+
+def test_prcc_bootstrap_equals_ranking_every_resample_anew():
+    # the resample ranks change nothing: the bootstrap's spread is the one of sorting each resample
+    rng = np.random.default_rng(9)
+    x = rng.uniform(0.0, 1.0, size=(300, 4))
+    y = np.column_stack([np.exp(x[:, 0]) - x[:, 1] + 0.1 * rng.normal(size=300), np.round(x[:, 2], 1),
+                         (x[:, 3] > 0.5).astype(float)])
+    out = est.prcc(x, y, resamples=40, seed=5)["prcc"]
+    draws = np.random.default_rng(5).integers(300, size=(40, 300))
+    boot = np.stack([est._prcc_once(x[d], y[d]) for d in draws])
+    assert np.array_equal(out.value, est._prcc_once(x, y))
+    assert np.array_equal(out.conf, est.z_value(0.95) * np.nanstd(boot, axis=0, ddof=1))
+
+
 def test_one_at_a_time_effects_of_a_power_law_are_its_exponent():
     x0, p = 2.0, -1.5
     xs = np.array([1.0, 3.0, 4.0])
