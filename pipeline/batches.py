@@ -29,7 +29,7 @@ import time
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
-from typing import Any, Iterable, Mapping, Sequence
+from typing import Any, Callable, Iterable, Mapping, Sequence
 
 import numpy as np
 import pandas as pd
@@ -261,8 +261,9 @@ class FileCache:
         self.size, self.files = size, {}
 
     def arrays(self, path: Path, row_group: int, bases: Mapping[str, float] | None,
-               columns: Sequence[str]) -> dict[str, np.ndarray]:
-        """One run's ``columns`` (stored or per-unit; float64) from its batch file."""
+               columns: Sequence[str], pick: Callable[[int], np.ndarray] | None = None) -> dict[str, np.ndarray]:
+        """One run's ``columns`` (stored or per-unit; float64) from its batch file; ``pick(n)``: the
+        rows to keep of a run of n rows (all when None), taken before the conversion."""
         stored = _stored(columns)
         key = (path, tuple(stored))
         entry = self.files.get(key)
@@ -275,10 +276,11 @@ class FileCache:
                 self.files.pop(next(iter(self.files)))
             self.files[key] = entry
         cols, starts = entry
-        return _columns(cols, slice(starts[row_group], starts[row_group + 1]), bases, columns)
+        first, end = starts[row_group], starts[row_group + 1]
+        return _columns(cols, slice(first, end) if pick is None else first + pick(end - first), bases, columns)
 
 
-def _columns(stored: Mapping[str, np.ndarray], rows: slice, bases: Mapping[str, float] | None,
+def _columns(stored: Mapping[str, np.ndarray], rows: slice | np.ndarray, bases: Mapping[str, float] | None,
              columns: Sequence[str]) -> dict[str, np.ndarray]:
     """``columns`` (stored or per-unit; float64) of the ``rows`` of stored arrays; a per-unit
     column is its SI column over the record's base, a column the file lacks is left out."""

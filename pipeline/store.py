@@ -342,11 +342,13 @@ def stored_columns(layout: StudyLayout, run_id: str) -> list[str]:
 
 def iter_series(layout: StudyLayout, run_ids: Iterable[str], columns: list[str],
                 records: Mapping[str, Mapping[str, Any]] | None = None,
-                unreadable: list[str] | None = None) -> Iterator[tuple[str, dict[str, np.ndarray] | None]]:
+                unreadable: list[str] | None = None,
+                pick: Callable[[int], np.ndarray] | None = None) -> Iterator[tuple[str, dict[str, np.ndarray] | None]]:
     """(run id, {column: float64 array}) of each run in turn, None for a run without a stored
     series; each batch file is read once for the runs it holds (``records``: trusted records,
     read from the store when not given).  A series that does not read back raises
-    :class:`CorruptFileError`, or with ``unreadable`` (a list) is None and its run id appended."""
+    :class:`CorruptFileError`, or with ``unreadable`` (a list) is None and its run id appended.
+    ``pick(n)``: the rows to keep of a run of n rows (:meth:`pipeline.batches.FileCache.arrays`)."""
     if records is None:
         records = _records_of(read_index(layout))
     cache = batches.FileCache()
@@ -357,7 +359,7 @@ def iter_series(layout: StudyLayout, run_ids: Iterable[str], columns: list[str],
             yield run_id, None
             continue
         try:
-            arrays = cache.arrays(where[0], where[1], record.get("per_unit"), columns)
+            arrays = cache.arrays(where[0], where[1], record.get("per_unit"), columns, pick)
         except (pa.ArrowException, ValueError, OSError) as err:
             if unreadable is None:
                 raise CorruptFileError(where[0], str(err)) from None

@@ -46,6 +46,7 @@ __all__ = [
     "BandAccumulator",
     "GridMismatchError",
     "band_entity",
+    "nan_percentiles",
 ]
 
 BAND_PERCENTILES: tuple[float, ...] = (5.0, 50.0, 95.0)
@@ -60,6 +61,24 @@ _CHUNK_BYTES = 16 * 2**20      # float64 working matrix (samples x runs) of one 
 def band_entity(signal_entity: str, name: str) -> str:
     """Entity path of band ``name`` (``"p50"``) of a signal: ``/bands/<signal>/<name>``."""
     return f"/{BAND_ROOT}/{signal_entity}/{name}"
+
+
+def nan_percentiles(matrix: np.ndarray, q, axis: int, overwrite_input: bool = False) -> np.ndarray:
+    """``np.nanpercentile(matrix, q, axis=axis)`` of a 2-D matrix, the same numbers, shape (len(q), other axis).
+
+    nanpercentile works slice by slice in Python whenever the matrix holds a NaN anywhere (~0.6 ms
+    a slice of 20 000 values); numpy's vectorised percentile gives the same numbers on a slice
+    without NaN (the same selection and interpolation), so only the slices that hold one go the
+    slow way: a NaN in a run leaves it out there, all NaN gives NaN.  ``overwrite_input``: the
+    matrix may be reordered along ``axis`` (as :func:`numpy.percentile` allows).
+    """
+    band = np.percentile(matrix, q, axis=axis, overwrite_input=overwrite_input)
+    gaps = np.flatnonzero(np.isnan(band).any(axis=0))
+    if len(gaps):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            band[:, gaps] = np.nanpercentile(np.take(matrix, gaps, axis=1 - axis), q, axis=axis)
+    return band
 
 
 class GridMismatchError(ValueError):
@@ -240,13 +259,7 @@ class BandAccumulator:
             for k0 in range(0, n_k, step):
                 k1 = min(n_k, k0 + step)
                 matrix = np.concatenate(self._slabs(s, k0, k1), axis=1, dtype=np.float64)
-                band = np.percentile(matrix, q, axis=1, overwrite_input=True)
-                gaps = np.isnan(band).any(axis=0)
-                if gaps.any():      # a NaN in a run: percentiles of the others (all NaN: NaN)
-                    with warnings.catch_warnings():
-                        warnings.simplefilter("ignore", RuntimeWarning)
-                        band[:, gaps] = np.nanpercentile(matrix[gaps], q, axis=1)
-                out[:, s, k0:k1] = band
+                out[:, s, k0:k1] = nan_percentiles(matrix, q, axis=1, overwrite_input=True)
         return out
 
     def close(self) -> None:

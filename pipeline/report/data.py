@@ -9,6 +9,7 @@ is ~100 MB).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
@@ -81,41 +82,50 @@ def load(folder: str | Path) -> StudyData:
     return data
 
 
+@lru_cache(maxsize=8)
 def _thin(n: int) -> np.ndarray:
-    return np.unique(np.linspace(0, n - 1, min(n, MAX_POINTS)).round().astype(int)) if n else np.arange(0)
+    """The rows kept of a run of n rows: at most MAX_POINTS, evenly spaced, first and last included."""
+    rows = np.unique(np.linspace(0, n - 1, min(n, MAX_POINTS)).round().astype(int)) if n else np.arange(0)
+    rows.flags.writeable = False     # shared by every run of that length
+    return rows
 
 
 def _columns_of(layout: store.StudyLayout, run_id: str) -> list[str]:
-    return [c for c in TRACE_COLUMNS if c in store.stored_columns(layout, run_id)]
+    stored = set(store.stored_columns(layout, run_id))     # reads every batch file's records: once
+    return [c for c in TRACE_COLUMNS if c in stored]
 
 
 def _read_one(layout: store.StudyLayout, run_id: str) -> pd.DataFrame:
     return next(iter(_read_many(layout, [run_id])))
 
 
-def _read_many(layout: store.StudyLayout, run_ids: list[str], frames: bool = True):
-    """Each run's columns, thinned to <= MAX_POINTS samples (arrays, or frames); each batch file read once."""
-    columns = _columns_of(layout, run_ids[0]) if run_ids else []
-    for rid, arrays in store.iter_series(layout, run_ids, columns):
+def _read_many(layout: store.StudyLayout, run_ids: list[str], frames: bool = True,
+               columns: list[str] | None = None):
+    """Each run's columns (default: the TRACE_COLUMNS it has), thinned to <= MAX_POINTS samples
+    (arrays, or frames); each batch file read once, only the kept rows converted."""
+    if columns is None:
+        columns = _columns_of(layout, run_ids[0]) if run_ids else []
+    for rid, arrays in store.iter_series(layout, run_ids, columns, pick=_thin):
         if arrays is None:
             raise FileNotFoundError(f"run {rid} has no stored time series in {layout.root}")
-        rows = _thin(len(arrays[columns[0]]))
-        thinned = {c: arrays[c][rows] for c in columns}
-        yield pd.DataFrame(thinned) if frames else thinned
+        yield pd.DataFrame(arrays) if frames else arrays
 
 
 def _band_matrix(layout: store.StudyLayout, run_ids: list[str]):
-    """Every run's thinned signals stacked (float32); the x axes from the first run."""
-    mats: dict[str, np.ndarray] = {}
-    x: dict[str, np.ndarray] = {}
-    for i, arrays in enumerate(_read_many(layout, run_ids, frames=False)):
-        if i == 0:
-            n = len(arrays["time_s"])
-            mats = {s: np.full((len(run_ids), n), np.nan, dtype=np.float32) for s in arrays if s != "time_s"}
-            x = {"time_s": arrays["time_s"], "engine_speed_rpm": arrays["engine_speed_rpm"]}
-        if len(arrays["time_s"]) != len(x["time_s"]):
+    """Every run's thinned signals stacked (float32); the x axes (time, speed) from the first run
+    only: they are the study's output grid and profile, the same in every run, and the two float64
+    columns would be a third of the reading."""
+    if not run_ids:
+        return {}, {}
+    x = next(_read_many(layout, run_ids[:1], frames=False))
+    x = {"time_s": x["time_s"], "engine_speed_rpm": x["engine_speed_rpm"]}
+    signals = [c for c in _columns_of(layout, run_ids[0]) if c not in x]
+    n = len(x["time_s"])
+    mats = {s: np.full((len(run_ids), n), np.nan, dtype=np.float32) for s in signals}
+    for i, arrays in enumerate(_read_many(layout, run_ids, frames=False, columns=signals)):
+        if len(arrays[signals[0]]) != n:
             continue      # another output grid (cannot happen within one study): left out of the bands
-        for s in mats:
+        for s in signals:
             mats[s][i] = arrays[s]
     return x, mats
 

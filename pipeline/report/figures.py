@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from ..recording import display_unit
+from ..recording import display_unit, nan_percentiles
 
 __all__ = ["Figure", "overlay", "bands", "index_bars", "index_heatmap", "convergence", "time_resolved",
            "scatter_matrix", "steady_curves", "PANELS"]
@@ -121,7 +121,7 @@ def bands(fig_id: str, title: str, x: np.ndarray, mats: dict[str, np.ndarray], b
             if col not in mats:
                 continue
             with np.errstate(all="ignore"):
-                p05, p50, p95 = np.nanpercentile(mats[col].astype(np.float64), [5, 50, 95], axis=0)
+                p05, p50, p95 = nan_percentiles(mats[col].astype(np.float64), [5, 50, 95], axis=0, overwrite_input=True)
             data += [p05, p50, p95]
             name = dict(FLOWS).get(col, "")
             ax.fill_between(x, p05 * scale, p95 * scale, color=colour, alpha=0.25,

@@ -71,6 +71,25 @@ def test_a_batch_holds_one_row_group_per_run_and_the_records(tmp_path):
     assert set(pd.read_parquet(path)["run_id"]) == {"a", "c"}
 
 
+def test_picked_rows_equal_the_same_rows_of_the_whole_run(tmp_path):
+    # the report thins each run before the conversion: the same floats as thinning afterwards
+    data, _ = batches.encode_batch([entry("a", n=9), entry("b", n=12, scale=3.0)], written_ns=1)
+    path = tmp_path / "batch-0000000-x.parquet"
+    path.write_bytes(data)
+    columns = ["time_s", "gallery_pressure_pa", "gallery_pressure_pu", "eccentricity_pu"]
+    whole = batches.FileCache().arrays(path, 1, BASES, columns)
+    seen = []
+
+    def pick(n):
+        seen.append(n)
+        return np.array([0, 4, n - 1])
+
+    picked = batches.FileCache().arrays(path, 1, BASES, columns, pick)
+    assert seen == [12] and list(picked) == columns
+    for c in columns:
+        assert np.array_equal(picked[c], whole[c][[0, 4, 11]])
+
+
 def test_a_600_s_dyno_run_fits_the_budget_and_the_stated_precision(tmp_path, reference_pump):
     profile = profile_from_dict({"kind": "table", "path": "configs/profiles/dyno_like_speed.csv"},
                                 base_dir=store.Path(__file__).resolve().parents[2])

@@ -281,3 +281,17 @@ def test_nan_samples_are_left_out_of_that_samples_bands():
     values = np.stack([f["gallery_pressure_pa"].to_numpy() * 1e-5 for f in frames])
     np.testing.assert_allclose(got, np.nanpercentile(values, [5, 50, 95], axis=0), rtol=1e-6)
     assert np.isfinite(got).all()
+
+
+@pytest.mark.parametrize("axis", [0, 1])
+def test_nan_percentiles_equal_numpys_nanpercentile_to_the_bit(axis):
+    # slices without NaN take numpy's vectorised path, those with one (or all NaN) nanpercentile's
+    rng = np.random.default_rng(3)
+    m = rng.normal(size=(400, 60)).astype(np.float32).astype(np.float64)
+    m[5, 3], m[:, 7], m[10:20, 9] = np.nan, np.nan, np.nan
+    m = m if axis == 0 else m.T.copy()
+    with np.errstate(all="ignore"), pytest.warns(RuntimeWarning):
+        want = np.nanpercentile(m, [5, 50, 95], axis=axis)
+    got = bands.nan_percentiles(m.copy(), [5, 50, 95], axis=axis, overwrite_input=True)
+    assert np.array_equal(got, want, equal_nan=True)
+    assert np.isnan(got[:, 7]).all() and np.isfinite(np.delete(got, 7, axis=1)).all()
