@@ -257,7 +257,7 @@ def write_study_overview(study: Study, layout: StudyLayout, cases: list[RunCase]
                 if run_id in unreadable and run_id in records:   # corrupted since it was written: redone next time
                     store.discard_unreadable(layout, records[run_id])
                 continue
-            yield recording.RunSeries(run_id=run_id, label=labels[run_id], timeseries=pd.DataFrame(arrays),
+            yield recording.RunSeries(run_id=run_id, label=labels[run_id], timeseries=arrays,   # a frame if overlaid
                                       colour_key=colour.get(run_id, 0.5))
 
     # past max_runs the runs overlaid are cut to the bands' samples: a 20 000-run overview stays small

@@ -31,7 +31,7 @@ from __future__ import annotations
 import os
 import tempfile
 import warnings
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -134,15 +134,16 @@ class BandAccumulator:
 
     # ------------------------------------------------------------------------------- adding
 
-    def add(self, run_id: str, timeseries: pd.DataFrame) -> None:
-        """Add one run (the columns of :data:`SIGNALS` and ``time_s``, SI units).
+    def add(self, run_id: str, timeseries: pd.DataFrame | Mapping[str, np.ndarray]) -> None:
+        """Add one run (the columns of :data:`SIGNALS` and ``time_s``, SI units; a frame, or the
+        columns as arrays).
 
         Raises
         ------
         GridMismatchError
             If its grid is not the first run's; nothing of it is added then.
         """
-        columns = {c: timeseries[c].to_numpy(dtype=np.float64)     # each column once
+        columns = {c: np.asarray(timeseries[c], dtype=np.float64)     # each column once
                    for c in dict.fromkeys(["time_s", "engine_speed_rpm", *(s.column for s in self.signals)])}
         time_s, speed = columns["time_s"], columns["engine_speed_rpm"]
         if self.n_runs == 0:

@@ -20,6 +20,7 @@ from __future__ import annotations
 import hashlib
 import math
 import re
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -225,9 +226,11 @@ def recorded_columns() -> list[str]:
     return ["time_s", *dict.fromkeys(s.column for s in SIGNALS)]
 
 
-def check_timeseries(timeseries: pd.DataFrame, run_id: str) -> None:
-    """Raise ``ValueError`` naming the run and the missing columns if any are absent."""
-    present = set(timeseries.columns)   # a set: Index.__contains__ costs ~40 us a column
+def check_timeseries(timeseries: pd.DataFrame | Mapping[str, np.ndarray], run_id: str) -> None:
+    """Raise ``ValueError`` naming the run and the missing columns if any are absent (a frame, or
+    columns as arrays)."""
+    # a set: Index.__contains__ costs ~40 us a column
+    present = set(timeseries.columns) if isinstance(timeseries, pd.DataFrame) else set(timeseries)
     missing = [c for c in recorded_columns() if c not in present]
     if missing:
         raise ValueError(f"time series of run {run_id!r} lacks columns {missing}")

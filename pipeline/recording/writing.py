@@ -25,7 +25,7 @@ from __future__ import annotations
 import math
 import os
 from collections.abc import Callable, Iterable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TypeVar
 
@@ -82,8 +82,10 @@ class RunSeries:
         Stable run id; sanitised into the entity path by :func:`entity_part`.
     label : str
         Readable series name, e.g. ``"spool.spring_rate x1.5"`` or ``"base"``.
-    timeseries : pandas.DataFrame
-        Time series in SI units (docs/model.md, "Outputs and metrics") (needs ``time_s`` and the columns of :data:`SIGNALS`).
+    timeseries : pandas.DataFrame or Mapping[str, numpy.ndarray]
+        Time series in SI units (docs/model.md, "Outputs and metrics") (needs ``time_s`` and the columns of :data:`SIGNALS`);
+        a study recording also takes the columns as arrays (a frame is made only for a run it overlays:
+        a 20 000-run study's bands would otherwise spend half their time in pandas).
     colour_key : float
         Position on the colour map in [0, 1], e.g. ``level_colour_key(level, n_levels)``.
     properties : Mapping[str, object] or None
@@ -92,7 +94,7 @@ class RunSeries:
 
     run_id: str
     label: str
-    timeseries: pd.DataFrame
+    timeseries: pd.DataFrame | Mapping[str, np.ndarray]
     colour_key: float = 0.5
     properties: Mapping[str, object] | None = None
 
@@ -497,6 +499,8 @@ def write_study_recording(
                     raise ValueError(f"run {run.run_id!r} given twice")
                 seen.add(run.run_id)
                 if decimate_to is not None or len(written) < max_runs:
+                    if not isinstance(run.timeseries, pd.DataFrame):
+                        run = replace(run, timeseries=pd.DataFrame(run.timeseries))
                     decimated |= _log_run(stream, run, decimate_to or overlay_samples)
                     stream.flush()  # else a fast producer queues the file writer's backlog in memory
                     run_info = {"run_id": run.run_id, "label": run.label, **(run.properties or {})}

@@ -142,6 +142,28 @@ def test_bands_equal_numpy_percentiles_of_every_run(tmp_path):
     assert names["/bands/pump_flow/p05"] == ["p05 pump"]
 
 
+def test_runs_given_as_arrays_record_what_the_same_runs_as_frames_do(tmp_path):
+    # the study's overview hands each run's columns as arrays: a frame only for the overlaid ones
+    frames = study(12, 101)
+    arrays = {rid: {c: f[c].to_numpy() for c in f.columns} for rid, f in frames.items()}
+    got = {}
+    for name, given in (("frames", frames), ("arrays", arrays)):
+        runs = (RunSeries(rid, f"run {i}", ts, colour_key=i / 11) for i, (rid, ts) in enumerate(given.items()))
+        summary = write_study_recording(tmp_path / f"{name}.rrd", study_name="s", runs=runs,
+                                        run_table=table_of(frames), max_runs=4, band_samples=30)
+        got[name] = (summary.runs_written, summary.band_runs, read_series(summary.path))
+    assert got["frames"][:2] == got["arrays"][:2] == (4, 12)
+    a, b = got["frames"][2], got["arrays"][2]
+    assert set(a) == set(b) and len(a) > 4 * len(SIGNALS)
+    for entity in a:
+        for x, y in zip(a[entity], b[entity]):
+            assert np.array_equal(x, y, equal_nan=True), entity
+    with pytest.raises(ValueError, match="lacks columns"):
+        bad = {k: v for k, v in arrays["r00000"].items() if k != "pump_flow_m3s"}
+        write_study_recording(tmp_path / "bad.rrd", study_name="s", runs=[RunSeries("r00000", "x", bad)],
+                              run_table=table_of(frames), max_runs=1)
+
+
 def test_blueprint_shows_each_signals_bands_in_its_view(tmp_path):
     frames = study(3, 20)
     summary = write_study_recording(tmp_path / "s.rrd", study_name="bp", runs=runs_of(frames),
