@@ -5,7 +5,8 @@ Runs an N-run (default 20 000) Latin hypercube on the 600 s dyno-like cycle with
 (six control-side parameters, +-10 % of the reference pump's values) into a folder (``--keep``
 reuses one run before), then, each in a fresh process, measured from outside: the rebuild
 of runs.parquet from the batch files' records (``vdop-doe run`` again: nothing to run, so its
-time is planning, the rebuild and the manifest), ``vdop-doe show``, ``vdop-doe analyze`` (PRCC
+time is planning, the rebuild and the manifest), the same with study.rrd written (what a plain
+``vdop-doe run`` does at its end: the first 200 runs overlaid, the bands read from every run), ``vdop-doe show``, ``vdop-doe analyze`` (PRCC
 with bootstrap CIs, the convergence study and the time-resolved indices) and ``vdop-doe report
 --no-analyze`` (every figure, the runs table), with their wall time and peak resident memory
 (sampled every 50 ms).  The numbers are absolute; run it on an idle machine.
@@ -90,7 +91,11 @@ def main() -> None:
         folder = work / "results" / "bench_report"
         files = sum(1 for _ in (folder / "timeseries").iterdir())
         print(f"stored: {files} files in timeseries/")
-        for label, cmd in (("rebuild (run again, nothing to run)", run), ("show", ["show", str(folder)]),
+        overview = [a for a in run if a != "--no-rrd"]
+        for label, cmd in (("rebuild (run again, nothing to run)", run),
+                           ("rebuild and study.rrd (the same, with the overview: 200 runs overlaid, bands over all)",
+                            overview),
+                           ("show", ["show", str(folder)]),
                            ("analyze", ["analyze", str(folder)]), ("report", ["report", str(folder), "--no-analyze"])):
             wall, peak, _ = measured(cmd, work, (0, 1, 2) if label != "show" else (0,))
             print(f"{label}: {wall:.1f} s, peak RSS {peak:.0f} MiB")
