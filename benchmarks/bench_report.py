@@ -6,8 +6,9 @@ Runs an N-run (default 20 000) Latin hypercube on the 600 s dyno-like cycle with
 reuses one run before), then, each in a fresh process, measured from outside: the rebuild
 of runs.parquet from the batch files' records (``vdop-doe run`` again: nothing to run, so its
 time is planning, the rebuild and the manifest), the same with study.rrd written (what a plain
-``vdop-doe run`` does at its end: the first 200 runs overlaid, the bands read from every run), ``vdop-doe show``, ``vdop-doe analyze`` (PRCC
-with bootstrap CIs, the convergence study and the time-resolved indices) and ``vdop-doe report
+``vdop-doe run`` does at its end: the first 200 runs overlaid, the bands read from every run),
+``vdop-doe show``, ``vdop-doe analyze`` (PRCC with bootstrap CIs, the convergence study and the
+time-resolved indices) and ``vdop-doe report
 --no-analyze`` (every figure, the runs table), with their wall time and peak resident memory
 (sampled every 50 ms).  The numbers are absolute; run it on an idle machine.
 

@@ -117,9 +117,9 @@ def _band_matrix(layout: store.StudyLayout, run_ids: list[str]):
     columns would be a third of the reading."""
     if not run_ids:
         return {}, {}
-    x = next(_read_many(layout, run_ids[:1], frames=False))
-    x = {"time_s": x["time_s"], "engine_speed_rpm": x["engine_speed_rpm"]}
-    signals = [c for c in _columns_of(layout, run_ids[0]) if c not in x]
+    axes = ["time_s", "engine_speed_rpm"]
+    x = next(_read_many(layout, run_ids[:1], frames=False, columns=axes))
+    signals = [c for c in _columns_of(layout, run_ids[0]) if c not in axes]
     n = len(x["time_s"])
     mats = {s: np.full((len(run_ids), n), np.nan, dtype=np.float32) for s in signals}
     for i, arrays in enumerate(_read_many(layout, run_ids, frames=False, columns=signals)):
