@@ -6,7 +6,8 @@ Runs an N-run (default 20 000) Latin hypercube on the 600 s dyno-like cycle with
 reuses one run before), then, each in a fresh process, measured from outside: the rebuild
 of runs.parquet from the batch files' records (``vdop-doe run`` again: nothing to run, so its
 time is planning, the rebuild and the manifest), the same with study.rrd written (what a plain
-``vdop-doe run`` does at its end: the first 200 runs overlaid, the bands read from every run),
+``vdop-doe run`` does at its end when the runs changed: the first 200 runs overlaid, the bands
+read from every run), the same once more with study.rrd up to date (it is not rewritten),
 ``vdop-doe show``, ``vdop-doe analyze`` (PRCC with bootstrap CIs, the convergence study and the
 time-resolved indices) and ``vdop-doe report
 --no-analyze`` (every figure, the runs table), with their wall time and peak resident memory
@@ -93,13 +94,18 @@ def main() -> None:
         files = sum(1 for _ in (folder / "timeseries").iterdir())
         print(f"stored: {files} files in timeseries/")
         overview = [a for a in run if a != "--no-rrd"]
+        stale = folder / ".study.rrd.key"     # without it study.rrd is written again
         for label, cmd in (("rebuild (run again, nothing to run)", run),
                            ("rebuild and study.rrd (the same, with the overview: 200 runs overlaid, bands over all)",
                             overview),
+                           ("rebuild, study.rrd up to date (the same again: not rewritten)", overview),
                            ("show", ["show", str(folder)]),
                            ("analyze", ["analyze", str(folder)]), ("report", ["report", str(folder), "--no-analyze"])):
-            wall, peak, _ = measured(cmd, work, (0, 1, 2) if label != "show" else (0,))
-            print(f"{label}: {wall:.1f} s, peak RSS {peak:.0f} MiB")
+            if cmd is overview and label.startswith("rebuild and"):
+                stale.unlink(missing_ok=True)
+            wall, peak, out = measured(cmd, work, (0, 1, 2) if label != "show" else (0,))
+            rrd = next((line for line in out.splitlines() if line.startswith("study.rrd")), "")
+            print(f"{label}: {wall:.1f} s, peak RSS {peak:.0f} MiB" + (f"; {rrd}" if rrd else ""))
         size = (folder / "report.html").stat().st_size / 2 ** 20
         print(f"report.html: {size:.1f} MiB")
     finally:

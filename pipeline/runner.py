@@ -10,10 +10,15 @@ written here too.
 """
 from __future__ import annotations
 
+import dataclasses
+import hashlib
+import json
 import os
 import sys
 import time
 from dataclasses import dataclass, field
+from functools import lru_cache
+from pathlib import Path
 from typing import Any, Callable, Iterable, TextIO
 
 import pandas as pd
@@ -133,9 +138,9 @@ def run_study(study: Study, layout: StudyLayout, *, jobs: int | None = None, for
         finally:
             if prestart is not None:        # no worker stores a run once runs.parquet is being rebuilt
                 prestart.close()
-            _finish(study, layout, cases, outcome, complete, manifest, t0)
-        if complete and recordings:  # rebuilt every time: cheap (<= max_runs runs) and never stale
-            outcome.notes.append(write_study_overview(study, layout, cases, outcome.table, overview))
+            stored = _finish(study, layout, cases, outcome, complete, manifest, t0)
+        if complete and recordings:  # rebuilt whenever what it shows changed: never stale
+            outcome.notes.append(write_study_overview(study, layout, cases, outcome.table, overview, stored))
     return outcome
 
 
@@ -204,8 +209,9 @@ def _check_same_study(study: Study, layout: StudyLayout, previous: dict[str, Any
 
 
 def _finish(study: Study, layout: StudyLayout, cases: list[RunCase], outcome: StudyOutcome, complete: bool,
-            manifest: dict[str, Any], t0: float) -> None:
-    """Rebuild runs.parquet from the records (whatever happened) and close the manifest."""
+            manifest: dict[str, Any], t0: float) -> dict[str, dict[str, Any]]:
+    """Rebuild runs.parquet from the records (whatever happened) and close the manifest; returns
+    the trusted records."""
     store.prune_superseded(layout)           # runs rerun now: their older copies leave the folder
     records = store.trusted_records(layout, [rc.run_id for rc in cases])
     base = {f.key: f.base for f in study.factors}
@@ -223,35 +229,53 @@ def _finish(study: Study, layout: StudyLayout, cases: list[RunCase], outcome: St
         "runs": {"total": len(cases), "stored": len(outcome.table), "by_status": counts,
                  "duplicates_dropped": outcome.duplicates},
     })
+    return records
 
 
 # ----------------------------------------------------------------------------- recording
 
 
 def write_study_overview(study: Study, layout: StudyLayout, cases: list[RunCase], table: pd.DataFrame,
-                         options: "OverviewOptions | None" = None) -> str:
+                         options: "OverviewOptions | None" = None,
+                         records: dict[str, dict[str, Any]] | None = None) -> str:
     """study.rrd from the stored time series, streamed one run at a time; returns a note.
 
     Built from the store, so a resumed study's overview holds every finished run exactly once.
     With bands (the default) every ok run is read once, for the 5/50/95 % bands, beyond the
     ``max_runs`` overlaid; the note says how many runs are overlaid and what the bands are over.
+    Nothing is written when study.rrd is up to date (see "study.rrd, up to date?" below).
+    ``records``: the trusted records of the runs, when the caller has just read them.
     """
-    from . import recording
-
     options = options or OverviewOptions()
     colour = {rc.run_id: rc.case.colour_key for rc in cases}
     ok = table[table["status"] == "ok"]
+    ok_ids = list(ok["run_id"])
     factor_keys = [f.key for f in study.factors]
 
-    columns = recording.recorded_columns()   # half the stored columns: half the reading
-
     broken: list[str] = []
-    records = store.trusted_records(layout, list(ok["run_id"]))
+    if records is None:
+        records = store.trusted_records(layout, ok_ids)
     labels = dict(zip(ok["run_id"], ok["label"]))
+    properties = {"design": study.design, "seed": study.seed, "factors": ", ".join(factor_keys),
+                  "pump": study.pump_path.name}
+    steady = isinstance(study.profile, SteadySpeeds)
+    # past max_runs the runs overlaid are cut to the bands' samples: a 20 000-run overview stays small
+    thinned = options.decimate_to is None and len(ok) > options.max_runs
+    key = overview_key(study.name, properties, options, thinned, steady, table, ok_ids,
+                       [colour.get(r, 0.5) for r in ok_ids], records, layout)
+    kept = _unchanged_overview(layout, key)
+    if kept is not None:            # checked before rerun-sdk is imported (~0.6 s)
+        return f"{layout.study_rrd.name} (up to date, not rewritten): {kept}"
+
+    from . import recording
+
+    columns = recording.recorded_columns()   # half the stored columns: half the reading
+    timeline = recording.SPEED_TIMELINE if steady else recording.TIMELINE
+    overlay = (options.band_samples or recording.BAND_SAMPLES) if thinned else None
 
     def runs() -> Iterable[Any]:
         unreadable: list[str] = []
-        for run_id, arrays in store.iter_series(layout, list(ok["run_id"]), columns, records, unreadable):
+        for run_id, arrays in store.iter_series(layout, ok_ids, columns, records, unreadable):
             if arrays is None:
                 broken.append(run_id)
                 if run_id in unreadable and run_id in records:   # corrupted since it was written: redone next time
@@ -260,18 +284,15 @@ def write_study_overview(study: Study, layout: StudyLayout, cases: list[RunCase]
             yield recording.RunSeries(run_id=run_id, label=labels[run_id], timeseries=arrays,   # a frame if overlaid
                                       colour_key=colour.get(run_id, 0.5))
 
-    # past max_runs the runs overlaid are cut to the bands' samples: a 20 000-run overview stays small
-    overlay = None
-    if options.decimate_to is None and len(ok) > options.max_runs:
-        overlay = options.band_samples or recording.BAND_SAMPLES
+    layout.study_rrd_key.unlink(missing_ok=True)      # study.rrd is about to change
     summary = recording.write_study_recording(
-        layout.study_rrd, study_name=study.name, runs=runs(), run_table=table,
-        properties={"design": study.design, "seed": study.seed, "factors": ", ".join(factor_keys),
-                    "pump": study.pump_path.name},
+        layout.study_rrd, study_name=study.name, runs=runs(), run_table=table, properties=properties,
         max_runs=options.max_runs, decimate_to=options.decimate_to, bands=options.bands, overlay_samples=overlay,
         **({} if options.band_samples is None else {"band_samples": options.band_samples}),
-        timeline=recording.SPEED_TIMELINE if isinstance(study.profile, SteadySpeeds) else recording.TIMELINE)
+        timeline=timeline)
     note = f"{layout.study_rrd.name}: {summary.note}"
+    if not broken:      # a run left out now is redone next time, and the overview with it
+        _keep_overview_key(layout, key, summary.note)
     if broken:
         note += (f"\n{len(broken)} run(s) with a corrupted stored time series left out and removed "
                  f"({', '.join(broken[:3])}{' ...' if len(broken) > 3 else ''}): the next run of the study redoes them")
@@ -289,3 +310,87 @@ class OverviewOptions:
     decimate_to: int | None = None
     bands: bool | None = None
     band_samples: int | None = None
+
+
+# ----------------------------------------------------------------------------- study.rrd, up to date?
+# A plain ``vdop-doe run`` of a complete study rewrites study.rrd only when something it shows
+# has changed: on a 20 000-run study that is ~20 s of reading every run's series again.  The key
+# digests everything the recording is made of; ``.study.rrd.key`` beside it holds the key, the
+# size and modification time study.rrd had when it was written, and its note.  Any difference
+# (a run added or redone, a batch file rewritten, another option, a new version of this code, a
+# study.rrd replaced or removed by hand) writes study.rrd again.
+
+OVERVIEW_KEY_FORMAT = "vdop-doe study.rrd key 1"
+# the code study.rrd is made by: an edit of any of these files makes every overview stale
+_OVERVIEW_CODE = ("recording/__init__.py", "recording/bands.py", "recording/layout.py", "recording/writing.py",
+                  "runner.py", "store.py", "batches.py")
+
+
+@lru_cache(maxsize=1)
+def _overview_code_digest() -> str:
+    from importlib import metadata
+
+    import model
+    import pyarrow
+
+    h = hashlib.sha256()
+    here = Path(__file__).resolve().parent
+    for name in _OVERVIEW_CODE:
+        h.update(name.encode() + b"\0" + (here / name).read_bytes() + b"\0")
+    h.update((Path(model.__file__).resolve().parent / "system.py").read_bytes())   # the output columns
+    versions = (installed_versions(), metadata.version("rerun-sdk"), pd.__version__, pyarrow.__version__)
+    h.update(json.dumps(versions).encode())
+    return h.hexdigest()
+
+
+def overview_key(study_name: str, properties: dict[str, Any], options: "OverviewOptions", thinned: bool,
+                 steady: bool, table: pd.DataFrame, run_ids: list[str], colours: list[float],
+                 records: dict[str, dict[str, Any]], layout: StudyLayout) -> str:
+    """A digest of what study.rrd is made of: the code and versions, the study's name, properties
+    and overview options, the whole run table (every value, column names and types), and for each
+    run drawn its colour, batch file and row group, and each such file's size and modification
+    time (a file rewritten in place changes them)."""
+    h = hashlib.sha256()
+    where = [(r, colours[i], records.get(r, {}).get("series_file"), records.get(r, {}).get("row_group"))
+             for i, r in enumerate(run_ids)]
+    files = sorted({w[2] for w in where if w[2]})
+    stats = []
+    for name in files:
+        try:
+            st = (layout.timeseries_dir / name).stat()
+            stats.append((name, st.st_size, st.st_mtime_ns))
+        except OSError:
+            stats.append((name, None, None))
+    head = [OVERVIEW_KEY_FORMAT, _overview_code_digest(), study_name, properties, dataclasses.asdict(options),
+            thinned, steady, list(map(str, table.columns)), list(map(str, table.dtypes)), where, stats]
+    h.update(json.dumps(head, default=str, separators=(",", ":")).encode())
+    if len(table):
+        h.update(pd.util.hash_pandas_object(table, index=False).to_numpy().tobytes())
+    return h.hexdigest()
+
+
+def _rrd_stat(layout: StudyLayout) -> list[int] | None:
+    try:
+        st = layout.study_rrd.stat()
+    except OSError:
+        return None
+    return [st.st_size, st.st_mtime_ns]
+
+
+def _unchanged_overview(layout: StudyLayout, key: str) -> str | None:
+    """The note of study.rrd when it was written with this ``key`` and is the same file still; else None."""
+    try:
+        kept = json.loads(layout.study_rrd_key.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    if not isinstance(kept, dict) or kept.get("key") != key or not isinstance(kept.get("note"), str):
+        return None
+    stat = _rrd_stat(layout)
+    return kept["note"] if stat is not None and kept.get("study_rrd") == stat else None
+
+
+def _keep_overview_key(layout: StudyLayout, key: str, note: str) -> None:
+    stat = _rrd_stat(layout)
+    if stat is not None:
+        store.atomic_write(layout.study_rrd_key, lambda tmp: tmp.write_text(
+            json.dumps({"format": OVERVIEW_KEY_FORMAT, "key": key, "study_rrd": stat, "note": note}), encoding="utf-8"))

@@ -130,6 +130,7 @@ class StudyLayout:
     timeseries_dir = property(lambda self: self.root / "timeseries")
     recordings_dir = property(lambda self: self.root / "recordings")
     study_rrd = property(lambda self: self.root / "study.rrd")
+    study_rrd_key = property(lambda self: self.root / ".study.rrd.key")   # what study.rrd was made of
     lock_file = property(lambda self: self.root / ".lock")
     # runs no longer in the design: the same sub-folders under archive/ (see archive_runs)
     archive = property(lambda self: StudyLayout(self.root / "archive"))
@@ -741,8 +742,8 @@ def clean(layout: StudyLayout, keep_current: bool = False) -> Cleaned:
     if manifests.is_dir():
         doomed += [p for p in manifests.iterdir() if re.match(r"^manifest-[0-9A-Za-z]+-[0-9a-f]{8}\.json$", p.name)]
     if not keep_current:
-        doomed += [p for p in (layout.runs_parquet, layout.design_parquet, layout.manifest, layout.study_rrd)
-                   if p.is_file()]
+        doomed += [p for p in (layout.runs_parquet, layout.design_parquet, layout.manifest, layout.study_rrd,
+                               layout.study_rrd_key) if p.is_file()]
     for path in doomed:
         out.bytes += path.stat().st_size
         path.unlink()

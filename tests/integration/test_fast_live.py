@@ -8,6 +8,7 @@ over +-50 % of springs, areas, diameters and damping, on the thesis ramp (700 ->
 """
 import numpy as np
 import pytest
+from joblib import Parallel, delayed
 from scipy.stats import qmc
 
 from model.params import get_value, with_overrides
@@ -38,9 +39,11 @@ def profiles(reference_path):
 @pytest.mark.parametrize("profile_name", ["thesis_ramp", "dyno_90s"])
 def test_fast_within_half_a_percent_of_tight_reference(reference_pump, profiles, profile_name):
     profile = profiles[profile_name]
+    pumps = [reference_pump, *designs(reference_pump)]
+    # the references are plain Python, ~3 s each: two processes halve the test's time
+    refs = Parallel(n_jobs=2)(delayed(simulate)(pump, Scenario(profile), options=TIGHT) for pump in pumps)
     worst = 0.0
-    for pump in [reference_pump, *designs(reference_pump)]:
-        ref = simulate(pump, Scenario(profile), options=TIGHT)
+    for pump, ref in zip(pumps, refs):
         fast = simulate(pump, Scenario(profile), solver="fast")
         assert ref.success and fast.success, (ref.message, fast.message)
         assert fast.metrics["oscillating"] == ref.metrics["oscillating"]

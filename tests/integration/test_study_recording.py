@@ -100,3 +100,39 @@ def test_no_rrd_writes_no_recordings(doe):
     path = doe.write_study()
     doe.cli("run", path, "--out", "res", "--no-rrd", rc=0)
     assert not list((doe.tmp_path / "res").rglob("*.rrd"))
+
+
+def test_overview_is_rewritten_only_when_what_it_shows_changed(doe, finished):
+    path, folder, table = finished
+    rrd, key = folder / "study.rrd", folder / ".study.rrd.key"
+
+    def stamp():
+        st = rrd.stat()
+        return st.st_ino, st.st_mtime_ns, st.st_size
+
+    first = stamp()
+    again = doe.cli("run", path, "--jobs", "2", "--out", "res", rc=0)
+    note = re.search(r"study.rrd \(up to date, not rewritten\): (.*)", again.stdout)
+    assert note, again.stdout
+    assert note.group(1).startswith(f"{len(table)} runs overlaid; 5/50/95 % percentile bands over all"), note.group(1)
+    assert stamp() == first                                  # the same file, untouched
+
+    import os
+
+    batch = next((folder / "timeseries").glob("batch-*.parquet"))
+    os.utime(batch, ns=(batch.stat().st_atime_ns, batch.stat().st_mtime_ns + 1_000_000))  # rewritten in place
+    out = doe.cli("run", path, "--jobs", "2", "--out", "res", rc=0)
+    assert "up to date" not in out.stdout and stamp() != first
+    verify_rrd(rrd)
+
+    second = stamp()
+    key.write_text("{not json", encoding="utf-8")            # a damaged key: never trusted
+    out = doe.cli("run", path, "--jobs", "2", "--out", "res", rc=0)
+    assert "up to date" not in out.stdout and stamp() != second
+
+    rrd.unlink()                                             # removed by hand: written again
+    out = doe.cli("run", path, "--jobs", "2", "--out", "res", rc=0)
+    assert "up to date" not in out.stdout and rrd.is_file()
+    verify_rrd(rrd)
+    assert run_parts(read_series(rrd), "gallery_pressure") == sorted(
+        entity_part(r) for r in pd.read_parquet(folder / "runs.parquet").run_id)
