@@ -29,21 +29,7 @@ gc.disable()   # the preload makes ~160 k lasting objects: Python's collector wo
 
 # a representative 4-state pump (configs/pumps/reference.yaml's values): the warm-up loads the
 # compiled code of its layout; its numbers do not matter
-WARM_PUMP = {
-    "name": "warm-up",
-    "geometry": {"ring_radius": 0.028, "rotor_radius": 0.024, "height": 0.020, "vanes": 7,
-                 "vane_thickness": 0.0018, "max_eccentricity": 0.0038, "speed_ratio": 1.0},
-    "oil": {"density": 797.5, "kinematic_viscosity": 7.95e-6, "bulk_modulus": 1.0e9},
-    "circuit": {"gallery_coefficients": [-3.04e4, 4.566e8], "ofca_coefficients": [0.0, 3.6e7, 8.1e10],
-                "control_flow_to_engine": True},
-    "spool": {"diameter": 0.012, "mass": 0.010, "spring_rate": 18279.6, "precompression": 0.00107395,
-              "overlap": 0.0, "contact_length": 0.015, "clearance": 15.0e-6, "damping": 30.0},
-    "valve": {"hole_diameter": 0.004, "wall_thickness": 0.003, "flow_law": "combined"},
-    "orifice": {"diameter": 0.00226695, "discharge_coefficient": 0.611},
-    "ring": {"mass": 0.30, "pilot_area": 6.0e-4, "spring_area": 6.0e-4, "spring_rate": 5000.0,
-             "precompression": 0.00634073, "contact_area": 4.147e-3, "clearance": 30.0e-6, "damping": 3700.0},
-    "per_unit": {"pressure": 3.0e5, "flow": 7.23e-4},
-}
+from model.precompile import WARM_PUMP  # noqa: E402 - a light module: no numba, no numpy
 
 
 def _cached(*dispatchers) -> bool:

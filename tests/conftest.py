@@ -16,6 +16,26 @@ import yaml
 
 REPO = Path(__file__).resolve().parents[1]
 CONFIGS = REPO / "configs"
+PRECOMPILE_FROM = 100   # a session of at least this many tests fills a cold numba cache first
+
+
+def pytest_collection_finish(session):
+    """On a cold numba cache (a fresh clone, CI, edited kernels) compile the fast solver's entry
+    points in two processes side by side before the tests (``python -m model.precompile``: ~1.5 min
+    instead of ~2.5 min of compiling one after the other as the tests come to them).  A few tests
+    (``pytest -k ...``) are left to compile what they use.  VDOP_DOE_PRECOMPILE=0 skips it."""
+    if len(session.items) < PRECOMPILE_FROM or os.environ.get("VDOP_DOE_PRECOMPILE") == "0":
+        return
+    from model import precompile
+
+    if precompile.cached():
+        return
+    reporter = session.config.pluginmanager.get_plugin("terminalreporter")
+    say = reporter.write_line if reporter is not None else print
+    jobs = min(2, os.cpu_count() or 1)
+    say(f"numba's cache is cold: compiling the fast solver first ({jobs} processes, python -m model.precompile)")
+    took = precompile.precompile(jobs)
+    say("compiled: " + ", ".join(f"{name} {seconds:.0f} s" for name, seconds in took.items()))
 
 
 class DoeHelpers:
