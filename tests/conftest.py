@@ -19,23 +19,41 @@ CONFIGS = REPO / "configs"
 PRECOMPILE_FROM = 100   # a session of at least this many tests fills a cold numba cache first
 
 
-def pytest_collection_finish(session):
-    """On a cold numba cache (a fresh clone, CI, edited kernels) compile the fast solver's entry
-    points in two processes side by side before the tests (``python -m model.precompile``: ~1.5 min
-    instead of ~2.5 min of compiling one after the other as the tests come to them).  A few tests
-    (``pytest -k ...``) are left to compile what they use.  VDOP_DOE_PRECOMPILE=0 skips it."""
-    if len(session.items) < PRECOMPILE_FROM or os.environ.get("VDOP_DOE_PRECOMPILE") == "0":
+def pytest_configure(config):
+    """Say so before a long silent start: the test processes (pytest-xdist's workers) fill a
+    cold cache first (:func:`pytest_collection_finish`)."""
+    if hasattr(config, "workerinput") or os.environ.get("VDOP_DOE_PRECOMPILE") == "0":
         return
     from model import precompile
 
-    if precompile.cached():
+    if not precompile.cached():
+        reporter = config.pluginmanager.get_plugin("terminalreporter")
+        (reporter.write_line if reporter is not None else print)(
+            "numba's cache is cold: the fast solver is compiled first, two processes side by side "
+            "(python -m model.precompile, ~1.5 min on 2 cores)")
+
+
+def pytest_collection_finish(session):
+    """On a cold numba cache (a fresh clone, CI, edited kernels) compile the fast solver's entry
+    points in two processes side by side before the tests (``python -m model.precompile``:
+    ~1.5 min instead of ~2.5 min of compiling one after the other as the tests come to them).
+    A few tests (``pytest -k ...``) are left to compile what they use.  The test processes take
+    a lock for it: one compiles, the others wait and find the cache filled.
+    VDOP_DOE_PRECOMPILE=0 skips it."""
+    if len(session.items) < PRECOMPILE_FROM or os.environ.get("VDOP_DOE_PRECOMPILE") == "0":
         return
-    reporter = session.config.pluginmanager.get_plugin("terminalreporter")
-    say = reporter.write_line if reporter is not None else print
-    jobs = min(2, os.cpu_count() or 1)
-    say(f"numba's cache is cold: compiling the fast solver first ({jobs} processes, python -m model.precompile)")
-    took = precompile.precompile(jobs)
-    say("compiled: " + ", ".join(f"{name} {seconds:.0f} s" for name, seconds in took.items()))
+    import fcntl
+    import tempfile
+
+    from model import precompile
+
+    with open(Path(tempfile.gettempdir()) / "vdop-doe-precompile.lock", "a+") as lock:
+        fcntl.flock(lock.fileno(), fcntl.LOCK_EX)
+        try:
+            if not precompile.cached():
+                precompile.precompile(min(2, os.cpu_count() or 1))
+        finally:
+            fcntl.flock(lock.fileno(), fcntl.LOCK_UN)
 
 
 class DoeHelpers:
