@@ -50,7 +50,7 @@ from model.system import OUTPUT_UNITS
 from . import batches
 
 __all__ = ["discard_unreadable", "PathError", "LockError", "OtherStudyError", "CorruptFileError", "read_table", "StudyLayout", "results_root", "study_layout", "atomic_write",
-           "write_batch", "Stored", "read_index", "series_of", "read_series", "read_series_of", "iter_series", "stored_columns", "load_timeseries", "prune_superseded",
+           "write_batch", "Stored", "read_index", "series_of", "read_series", "read_series_of", "iter_series", "stored_columns", "records_of", "load_timeseries", "prune_superseded",
            "verify", "Verified", "write_record", "read_record", "trusted_records", "runs_table",
            "write_table", "write_manifest", "read_manifest", "clean_temporaries", "archive_runs", "restore_runs",
            "archive_manifest", "foreign_files", "all_runs", "clean", "Cleaned", "format_size", "study_lock",
@@ -291,7 +291,7 @@ def prune_superseded(layout: StudyLayout) -> int:
     return n
 
 
-def _records_of(index: Mapping[str, Stored]) -> dict[str, dict[str, Any]]:
+def records_of(index: Mapping[str, Stored]) -> dict[str, dict[str, Any]]:
     """Run id -> its record with ``series_file`` (the batch file's name) added, as trusted records carry it."""
     return {run_id: {**st.record, "series_file": st.path.name} for run_id, st in index.items()}
 
@@ -330,9 +330,10 @@ def discard_unreadable(layout: StudyLayout, record: Mapping[str, Any]) -> list[t
     return batches.salvage(where[0], _write_bytes)[1] if where is not None and where[0].exists() else []
 
 
-def stored_columns(layout: StudyLayout, run_id: str) -> list[str]:
-    """The signals a run's stored series gives (stored ones and the per-unit ones they make)."""
-    stored = read_index(layout).get(run_id)
+def stored_columns(layout: StudyLayout, run_id: str, index: Mapping[str, Stored] | None = None) -> list[str]:
+    """The signals a run's stored series gives (stored ones and the per-unit ones they make);
+    ``index``: :func:`read_index` of the study when the caller has it (else it is read)."""
+    stored = (read_index(layout) if index is None else index).get(run_id)
     if stored is None or stored.row_group is None:
         raise FileNotFoundError(f"run {run_id} has no stored time series in {layout.root}")
     names = set(pq.read_schema(stored.path).names)
@@ -351,7 +352,7 @@ def iter_series(layout: StudyLayout, run_ids: Iterable[str], columns: list[str],
     :class:`CorruptFileError`, or with ``unreadable`` (a list) is None and its run id appended.
     ``pick(n)``: the rows to keep of a run of n rows (:meth:`pipeline.batches.FileCache.arrays`)."""
     if records is None:
-        records = _records_of(read_index(layout))
+        records = records_of(read_index(layout))
     cache = batches.FileCache()
     for run_id in run_ids:
         record = records.get(run_id)
@@ -380,7 +381,7 @@ def load_timeseries(folder: str | Path, run_ids: Iterable[str] | None = None,
     """
     layout = StudyLayout(Path(folder).resolve())
     index = read_index(layout)
-    records = _records_of(index)
+    records = records_of(index)
     if run_ids is None:
         order = list(read_table(layout.runs_parquet, columns=["run_id"])["run_id"]) \
             if layout.runs_parquet.is_file() else sorted(index)
@@ -439,7 +440,7 @@ def trusted_records(layout: StudyLayout, run_ids: Iterable[str], *, set_aside: b
     """Records of ``run_ids`` stored in batch files that decode, with ``series_file`` (the
     batch's name) added; with ``set_aside`` (under the study lock) an unreadable batch file is
     removed (:func:`read_index`)."""
-    records = _records_of(read_index(layout, set_aside=set_aside))
+    records = records_of(read_index(layout, set_aside=set_aside))
     return {run_id: records[run_id] for run_id in run_ids if run_id in records}
 
 

@@ -20,12 +20,13 @@ from .. import store
 __all__ = ["analyze", "load_signals", "write_recording", "simulate_base"]
 
 
-def load_signals(layout: store.StudyLayout, run_ids, signals) -> tuple[np.ndarray, dict[str, np.ndarray]]:
-    """(time_s, {signal: (n_unique_runs, n_times)}) read from the stored series (each batch file once)."""
+def load_signals(layout: store.StudyLayout, run_ids, signals, records=None) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """(time_s, {signal: (n_unique_runs, n_times)}) read from the stored series (each batch file
+    once); ``records``: the study's trusted records when the caller has them."""
     unique = list(pd.unique(np.asarray(run_ids, dtype=object)))
     columns = ["time_s", *signals]
     time, out = None, {}
-    for i, (rid, arrays) in enumerate(store.iter_series(layout, unique, columns)):
+    for i, (rid, arrays) in enumerate(store.iter_series(layout, unique, columns, records)):
         if arrays is None:
             raise FileNotFoundError(f"run {rid} has no stored time series in {layout.root}")
         t = arrays["time_s"]
@@ -44,9 +45,10 @@ def analyze(inputs, method, opts, seed: int, result) -> None:
     from .study import SIGNALS
 
     layout = inputs.layout
-    probe = store.stored_columns(layout, inputs.run_ids[0])
+    index = store.read_index(layout)      # every batch file's records (~1 s on 20 000 runs): once
+    probe = store.stored_columns(layout, inputs.run_ids[0], index)
     signals = [s for s in SIGNALS if s in probe]
-    time, by_run = load_signals(layout, inputs.run_ids, signals)
+    time, by_run = load_signals(layout, inputs.run_ids, signals, store.records_of(index))
     if not np.isfinite(time).all():
         result.notes.append("time-resolved indices: not computed (a steady study has no time axis)")
         return

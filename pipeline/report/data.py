@@ -75,10 +75,11 @@ def load(folder: str | Path) -> StudyData:
     data = StudyData(folder, layout, manifest, runs, factors, study["design"]["name"],
                      str(study["scenario"]["profile"].get("kind", "")))
     ids = list(data.ok_runs["run_id"])
+    index = store.read_index(layout)    # every batch file's footer and records (~1 s on 20 000 runs): once
     if data.large:
-        data.band_x, data.bands = _band_matrix(layout, ids)
+        data.band_x, data.bands = _band_matrix(layout, ids, index)
     else:
-        data.traces = dict(zip(ids, _read_many(layout, ids)))
+        data.traces = dict(zip(ids, _read_many(layout, ids, index=index)))
     return data
 
 
@@ -90,8 +91,8 @@ def _thin(n: int) -> np.ndarray:
     return rows
 
 
-def _columns_of(layout: store.StudyLayout, run_id: str) -> list[str]:
-    stored = set(store.stored_columns(layout, run_id))     # reads every batch file's records: once
+def _columns_of(layout: store.StudyLayout, run_id: str, index=None) -> list[str]:
+    stored = set(store.stored_columns(layout, run_id, index))
     return [c for c in TRACE_COLUMNS if c in stored]
 
 
@@ -100,29 +101,36 @@ def _read_one(layout: store.StudyLayout, run_id: str) -> pd.DataFrame:
 
 
 def _read_many(layout: store.StudyLayout, run_ids: list[str], frames: bool = True,
-               columns: list[str] | None = None):
+               columns: list[str] | None = None, index=None, records=None):
     """Each run's columns (default: the TRACE_COLUMNS it has), thinned to <= MAX_POINTS samples
-    (arrays, or frames); each batch file read once, only the kept rows converted."""
+    (arrays, or frames); each batch file read once, only the kept rows converted.  ``index``
+    (:func:`pipeline.store.read_index`) and ``records`` (:func:`pipeline.store.records_of` of
+    it): the study's, when the caller has read them (else they are read here)."""
     if columns is None:
-        columns = _columns_of(layout, run_ids[0]) if run_ids else []
-    for rid, arrays in store.iter_series(layout, run_ids, columns, pick=_thin):
+        columns = _columns_of(layout, run_ids[0], index) if run_ids else []
+    if records is None and index is not None:
+        records = store.records_of(index)
+    for rid, arrays in store.iter_series(layout, run_ids, columns, records, pick=_thin):
         if arrays is None:
             raise FileNotFoundError(f"run {rid} has no stored time series in {layout.root}")
         yield pd.DataFrame(arrays) if frames else arrays
 
 
-def _band_matrix(layout: store.StudyLayout, run_ids: list[str]):
+def _band_matrix(layout: store.StudyLayout, run_ids: list[str], index=None):
     """Every run's thinned signals stacked (float32); the x axes (time, speed) from the first run
     only: they are the study's output grid and profile, the same in every run, and the two float64
-    columns would be a third of the reading."""
+    columns would be a third of the reading.  ``index``: the study's
+    :func:`pipeline.store.read_index` (read here when not given)."""
     if not run_ids:
         return {}, {}
+    index = store.read_index(layout) if index is None else index
+    records = store.records_of(index)
     axes = ["time_s", "engine_speed_rpm"]
-    x = next(_read_many(layout, run_ids[:1], frames=False, columns=axes))
-    signals = [c for c in _columns_of(layout, run_ids[0]) if c not in axes]
+    x = next(_read_many(layout, run_ids[:1], frames=False, columns=axes, records=records))
+    signals = [c for c in _columns_of(layout, run_ids[0], index) if c not in axes]
     n = len(x["time_s"])
     mats = {s: np.full((len(run_ids), n), np.nan, dtype=np.float32) for s in signals}
-    for i, arrays in enumerate(_read_many(layout, run_ids, frames=False, columns=signals)):
+    for i, arrays in enumerate(_read_many(layout, run_ids, frames=False, columns=signals, records=records)):
         if len(arrays[signals[0]]) != n:
             continue      # another output grid (cannot happen within one study): left out of the bands
         for s in signals:

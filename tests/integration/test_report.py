@@ -98,20 +98,42 @@ def test_one_at_a_time_report_has_one_overlay_per_factor(in_tmp):
     assert (folder / "sensitivity.parquet").is_file()         # the analysis ran for the report
 
 
-def test_saltelli_report_has_bands_indices_convergence_and_time_resolved_indices(in_tmp):
+def test_saltelli_report_has_bands_indices_convergence_and_time_resolved_indices(in_tmp, monkeypatch):
     factors = {"spool.spring_rate": _range("spool.spring_rate", 0.85, 1.15),
                "ring.spring_rate": _range("ring.spring_rate", 0.8, 1.2)}
     folder = _study(in_tmp, "salt", factors=factors, design={"name": "saltelli", "samples": 8})
     page = parse(folder / "report.html")
     assert {"fig-bands", "fig-indices", "fig-heatmap", "fig-convergence", "fig-timeresolved", "fig-map",
             "fig-steady"} <= set(page.figures)
+    # the report reads the study's index (every batch file's footer and records) once, and the
+    # bands are the same as when each read looks it up for itself
+    from pipeline import store
+    from pipeline.report import data as report_data
+
+    calls, read_index = [], store.read_index
+    monkeypatch.setattr(store, "read_index", lambda *a, **k: calls.append(a) or read_index(*a, **k))
+    loaded = report_data.load(folder)
+    assert loaded.large and len(calls) == 1
+    monkeypatch.setattr(store, "read_index", read_index)
+    ids = list(loaded.ok_runs["run_id"])
+    x, bands = report_data._band_matrix(store.StudyLayout(folder), ids)
+    assert set(bands) == set(loaded.bands) and all(np.array_equal(bands[s], loaded.bands[s]) for s in bands)
+    assert all(np.array_equal(x[a], loaded.band_x[a]) for a in x)
 
 
-def test_latin_hypercube_report_and_figures_follow_the_stored_data(in_tmp):
+def test_latin_hypercube_report_and_figures_follow_the_stored_data(in_tmp, monkeypatch):
     factors = {"spool.precompression": _range("spool.precompression", 0.9, 1.1),
                "orifice.diameter": _range("orifice.diameter", 0.8, 1.2)}
     folder = _study(in_tmp, "lhs", factors=factors, design={"name": "latin_hypercube", "samples": 12})
     page = parse(folder / "report.html")
+    from pipeline import store as _store
+    from pipeline.report import data as report_data
+
+    calls, read_index = [], _store.read_index
+    monkeypatch.setattr(_store, "read_index", lambda *a, **k: calls.append(a) or read_index(*a, **k))
+    assert not report_data.load(folder).large
+    monkeypatch.setattr(_store, "read_index", read_index)    # (undo() would also undo in_tmp's chdir)
+    assert len(calls) == 1                      # one look at the index for every run's trace
     assert {"fig-overlay", "fig-indices", "fig-heatmap", "fig-convergence", "fig-map", "fig-steady"} <= set(page.figures)
     # one stored value changes: the map (runs.parquet) and the overlay (a time series) follow it
     runs = pd.read_parquet(folder / "runs.parquet")
