@@ -95,13 +95,15 @@ def main() -> None:
         print(f"stored: {files} files in timeseries/")
         overview = [a for a in run if a != "--no-rrd"]
         stale = folder / ".study.rrd.key"     # without it study.rrd is written again
-        for label, cmd in (("rebuild (run again, nothing to run)", run),
-                           ("rebuild and study.rrd (the same, with the overview: 200 runs overlaid, bands over all)",
-                            overview),
-                           ("rebuild, study.rrd up to date (the same again: not rewritten)", overview),
-                           ("show", ["show", str(folder)]),
-                           ("analyze", ["analyze", str(folder)]), ("report", ["report", str(folder), "--no-analyze"])):
-            if cmd is overview and label.startswith("rebuild and"):
+        for label, cmd, rewrite in (
+                ("rebuild (run again, nothing to run)", run, False),
+                ("rebuild and study.rrd (the same, with the overview: 200 runs overlaid, bands over all)", overview,
+                 True),
+                ("rebuild, study.rrd up to date (the same again: not rewritten)", overview, False),
+                ("show", ["show", str(folder)], False),
+                ("analyze", ["analyze", str(folder)], False),
+                ("report", ["report", str(folder), "--no-analyze"], False)):
+            if rewrite:
                 stale.unlink(missing_ok=True)
             wall, peak, out = measured(cmd, work, (0, 1, 2) if label != "show" else (0,))
             rrd = next((line for line in out.splitlines() if line.startswith("study.rrd")), "")

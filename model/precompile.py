@@ -25,7 +25,7 @@ import sys
 import time
 from typing import Any
 
-__all__ = ["WARM_PUMP", "LAYOUTS", "cached", "compile_layout", "precompile"]
+__all__ = ["WARM_PUMP", "LAYOUTS", "warm_run", "indexed", "cached", "compile_layout", "precompile"]
 
 # a representative 4-state pump (configs/pumps/reference.yaml's values): its runs compile (or
 # load) the compiled code of its layout; their numbers do not matter
@@ -68,13 +68,31 @@ def _dispatchers() -> list[Any]:
             fast._equilibria, fast._jacobian, swings]
 
 
-def cached() -> bool:
-    """Whether numba's cache holds an index of every cached entry point (False also where numba
-    lays its cache out otherwise than this release: then :func:`precompile` is simply run)."""
+def indexed(*dispatchers) -> bool:
+    """Whether numba's on-disk cache has an index for each of these compiled functions, so that
+    their first call loads them instead of compiling them.  False where numba lays its cache out
+    otherwise than this release."""
     try:
-        return all(os.path.exists(d._cache._cache_file._index_path) for d in _dispatchers())
+        return all(os.path.exists(d._cache._cache_file._index_path) for d in dispatchers)
     except AttributeError:
         return False
+
+
+def cached() -> bool:
+    """Whether numba's cache holds an index of every cached entry point (when False,
+    :func:`precompile` is worth running)."""
+    return indexed(*_dispatchers())
+
+
+def warm_run(pump: Any, solver: str = "fast"):
+    """A 50 ms constant-speed run of ``pump`` (1000 rpm, 100 Hz output) with a wall-time limit: it
+    compiles or loads the code a run of that pump needs, the solver's clock callback included;
+    its result matters only for whether it succeeded."""
+    from .profiles import table
+    from .simulate import Scenario, simulate
+
+    return simulate(pump, Scenario(table([0.0, 0.05], [1000.0, 1000.0]), 100.0), solver=solver,
+                    wall_time_limit_s=60.0)
 
 
 def compile_layout(name: str) -> float:
@@ -83,7 +101,7 @@ def compile_layout(name: str) -> float:
 
     from . import metrics
     from .params import pump_from_dict
-    from .profiles import SteadySpeeds, table
+    from .profiles import SteadySpeeds
     from .simulate import Scenario, simulate
 
     t0 = time.perf_counter()
@@ -93,7 +111,7 @@ def compile_layout(name: str) -> float:
     if name == "steady":
         result = simulate(pump, Scenario(SteadySpeeds(np.array([1000.0, 2000.0, 3000.0]))))
     else:
-        result = simulate(pump, Scenario(table([0.0, 0.05], [1000.0, 1000.0]), 100.0), solver="fast")
+        result = warm_run(pump)
         metrics._swings(np.zeros(3), 1.0)
     if not result.success:
         raise RuntimeError(f"model.precompile: the {name} warm-up run did not succeed: {result.message}")

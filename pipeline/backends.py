@@ -14,8 +14,8 @@ import time
 import warnings
 from typing import Any, Iterator
 
+from model.precompile import warm_run
 from model.profiles import SteadySpeeds
-from model.simulate import Scenario, simulate
 
 from . import processes, zygote
 from .store import StudyLayout
@@ -158,13 +158,11 @@ def _warm_worker(pump: Any, solver: str, owner_pid: int | None = None, after_go:
     (:func:`gc.freeze`): it is never garbage, and loky collects all generations after a
     worker's first call (to measure its memory), ~0.07 s otherwise before the first run.
     """
-    from model.profiles import table
-
     watch_owner(owner_pid)
     if after_go and _GO:
         _GO[0].wait(_GO_WAIT_S)
     try:
-        simulate(pump, Scenario(table([0.0, 0.05], [1000.0, 1000.0]), 100.0), solver=solver, wall_time_limit_s=60.0)
+        warm_run(pump, solver)
     except Exception:   # noqa: BLE001 - the real runs report whatever this was
         pass
     if _GO:

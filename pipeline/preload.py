@@ -3,7 +3,7 @@
 Imported once, in the zygote, when it starts: the modules a worker runs (pandas, pyarrow, the
 pipeline's worker and the model), numba's first-use initialisation, and the compiled code of
 the fast solver, the operating points and the metrics, loaded from numba's cache by a 50 ms
-constant-speed run of :data:`WARM_PUMP` (never compiled here: :func:`_cached`).  The run's result is thrown away; it only serves to have the code loaded, and
+constant-speed run of :data:`WARM_PUMP` (never compiled here: :func:`model.precompile.indexed`).  The run's result is thrown away; it only serves to have the code loaded, and
 a failure here (of any kind) only means that the workers load it themselves.  A study whose pump
 has the compressible spring chamber or the gallery volume has another compiled solver, which its
 workers still load on their warm-up (:func:`pipeline.backends._warm_worker`).
@@ -29,18 +29,7 @@ gc.disable()   # the preload makes ~160 k lasting objects: Python's collector wo
 
 # a representative 4-state pump (configs/pumps/reference.yaml's values): the warm-up loads the
 # compiled code of its layout; its numbers do not matter
-from model.precompile import WARM_PUMP  # noqa: E402 - a light module: no numba, no numpy
-
-
-def _cached(*dispatchers) -> bool:
-    """Whether numba's on-disk cache has an index for each compiled function, so that the
-    warm-up loads them instead of compiling them (~1 min after an install or a change of the
-    kernels, which a study of the reference solver, say, should not wait for).  False where
-    numba's cache is laid out otherwise than this release's: then nothing is warmed here."""
-    try:
-        return all(os.path.exists(d._cache._cache_file._index_path) for d in dispatchers)
-    except AttributeError:
-        return False
+from model.precompile import WARM_PUMP, indexed, warm_run  # noqa: E402 - a light module: no numba, no numpy
 
 
 def warm_up() -> bool:
@@ -52,16 +41,14 @@ def warm_up() -> bool:
 
         from model import fast, metrics
         from model.params import pump_from_dict
-        from model.profiles import table
-        from model.simulate import Scenario, simulate
 
         from . import backends, batches, worker  # noqa: F401 - a worker's modules
 
-        if not _cached(fast._run, fast._points):
+        # never compiled here (~1 min after an install or a change of the kernels, which a study
+        # of the reference solver, say, should not wait for): the workers then compile it
+        if not indexed(fast._run, fast._points):
             return False
-        result = simulate(pump_from_dict(WARM_PUMP, "pipeline.preload.WARM_PUMP"),
-                          Scenario(table([0.0, 0.05], [1000.0, 1000.0]), 100.0), solver="fast",
-                          wall_time_limit_s=60.0)
+        result = warm_run(pump_from_dict(WARM_PUMP, "model.precompile.WARM_PUMP"))
         metrics._swings(np.zeros(3), 1.0)            # compiled on first use
         writer = batches.BatchWriter()               # the Parquet writer's first use
         writer.add(batches.BatchEntry({"run_id": "warm-up"}, result.timeseries))

@@ -29,8 +29,8 @@ def pytest_configure(config):
     if not precompile.cached():
         reporter = config.pluginmanager.get_plugin("terminalreporter")
         (reporter.write_line if reporter is not None else print)(
-            "numba's cache is cold: the fast solver is compiled first, two processes side by side "
-            "(python -m model.precompile, ~1.5 min on 2 cores)")
+            f"numba's cache is cold: a session of {PRECOMPILE_FROM} or more tests compiles the fast solver "
+            "first, two processes side by side (python -m model.precompile, ~1.5 min on 2 cores)")
 
 
 def pytest_collection_finish(session):

@@ -15,8 +15,6 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
-import pyarrow as pa
-import pyarrow.parquet as pq
 
 from .. import store
 
@@ -101,15 +99,13 @@ def _read_one(layout: store.StudyLayout, run_id: str) -> pd.DataFrame:
 
 
 def _read_many(layout: store.StudyLayout, run_ids: list[str], frames: bool = True,
-               columns: list[str] | None = None, index=None, records=None):
+               columns: list[str] | None = None, index=None):
     """Each run's columns (default: the TRACE_COLUMNS it has), thinned to <= MAX_POINTS samples
-    (arrays, or frames); each batch file read once, only the kept rows converted.  ``index``
-    (:func:`pipeline.store.read_index`) and ``records`` (:func:`pipeline.store.records_of` of
-    it): the study's, when the caller has read them (else they are read here)."""
+    (arrays, or frames); each batch file read once, only the kept rows converted.  ``index``:
+    the study's :func:`pipeline.store.read_index` when the caller has read it (else it is read here)."""
     if columns is None:
         columns = _columns_of(layout, run_ids[0], index) if run_ids else []
-    if records is None and index is not None:
-        records = store.records_of(index)
+    records = None if index is None else store.records_of(index)
     for rid, arrays in store.iter_series(layout, run_ids, columns, records, pick=_thin):
         if arrays is None:
             raise FileNotFoundError(f"run {rid} has no stored time series in {layout.root}")
@@ -124,13 +120,12 @@ def _band_matrix(layout: store.StudyLayout, run_ids: list[str], index=None):
     if not run_ids:
         return {}, {}
     index = store.read_index(layout) if index is None else index
-    records = store.records_of(index)
     axes = ["time_s", "engine_speed_rpm"]
-    x = next(_read_many(layout, run_ids[:1], frames=False, columns=axes, records=records))
+    x = next(_read_many(layout, run_ids[:1], frames=False, columns=axes, index=index))
     signals = [c for c in _columns_of(layout, run_ids[0], index) if c not in axes]
     n = len(x["time_s"])
     mats = {s: np.full((len(run_ids), n), np.nan, dtype=np.float32) for s in signals}
-    for i, arrays in enumerate(_read_many(layout, run_ids, frames=False, columns=signals, records=records)):
+    for i, arrays in enumerate(_read_many(layout, run_ids, frames=False, columns=signals, index=index)):
         if len(arrays[signals[0]]) != n:
             continue      # another output grid (cannot happen within one study): left out of the bands
         for s in signals:
