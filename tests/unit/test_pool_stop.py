@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import subprocess
+from concurrent import futures
 import sys
 import time
 
@@ -35,4 +36,7 @@ def test_stop_kills_the_workers_a_broken_pool_took_off_its_table_before_killing_
     executor._processes.pop(pids[0])                      # what loky's kill_workers does first
     backends._stop(executor)
     assert not any(processes.running(pid) for pid in pids)
+    # the calls are failed by loky's manager thread once it sees its workers gone: soon after,
+    # not necessarily by the time _stop returns (a loaded machine, CI with two test processes)
+    futures.wait(busy, timeout=30)
     assert all(f.done() for f in busy)
