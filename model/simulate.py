@@ -2,8 +2,8 @@
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
-from typing import Callable
+from dataclasses import dataclass, replace
+from typing import Any, Callable, Mapping
 
 import numpy as np
 import pandas as pd
@@ -17,7 +17,7 @@ from .steady import characteristic, frame_states
 from .stops import HIT_LOWER, RING, SPOOL, Event, Status
 from .system import OUTPUT_UNITS, PumpSystem, output_frame
 
-__all__ = ["Scenario", "SimulationResult", "simulate", "SOLVERS", "OUTPUT_UNITS"]
+__all__ = ["Scenario", "SimulationResult", "simulate", "options_for", "SOLVERS", "OUTPUT_UNITS"]
 
 
 def _fast(system, profile, output_rate_hz, options):
@@ -34,6 +34,23 @@ def _fast_options():
 SOLVERS: dict[str, Callable[..., Trajectory]] = {"reference": integrate, "fast": _fast}
 # name -> the options used when the caller gives none
 DEFAULT_OPTIONS: dict[str, Callable[[], SolverOptions]] = {"reference": SolverOptions, "fast": _fast_options}
+
+
+def options_for(solver: str, given: Mapping[str, Any] | None = None) -> SolverOptions:
+    """The options a run of ``solver`` integrates with: the solver's own defaults
+    (:data:`DEFAULT_OPTIONS`) with the ``given`` ones (a study's ``solver_options``) over them.
+
+    So ``{"rtol": 1e-3}`` for the fast solver keeps its ``atol_pu`` of 1e-6, sized with its
+    ``rtol`` to the accuracy target, instead of taking the reference solver's 1e-9.
+    """
+    if solver not in DEFAULT_OPTIONS:
+        raise ValueError(f"solver: got {solver!r}; allowed: {', '.join(DEFAULT_OPTIONS)}")
+    base = DEFAULT_OPTIONS[solver]()
+    given = dict(given or {})
+    unknown = sorted(set(given) - set(base.__dict__))
+    if unknown:
+        raise ValueError(f"solver options: unknown {', '.join(unknown)}; allowed: {', '.join(base.__dict__)}")
+    return replace(base, **given)
 
 
 @dataclass(frozen=True)

@@ -118,9 +118,22 @@ class Study:
         return {
             "scenario": scenario,
             "solver": self.solver,
-            "solver_options": self.solver_options,
+            "solver_options": self.hashed_solver_options(),
             "measured_sha256": designs.file_digest(self.measured_path) if self.measured_path else None,
         }
+
+    def hashed_solver_options(self) -> dict[str, Any]:
+        """The solver options as a run's id digests them: ``{}`` when the study gives none (the
+        solver's defaults; the ids stay those of before), else every option the runs integrate
+        with, the solver's defaults filled in (:func:`model.simulate.options_for`), so that the
+        same given options with other defaults under them make other runs."""
+        if not self.solver_options:
+            return {}
+        from model.simulate import options_for
+
+        used = options_for(self.solver, self.solver_options).__dict__
+        return {k: ("inf" if isinstance(v, float) and math.isinf(v) else v) for k, v in used.items()
+                if k != "wall_time_limit_s"}
 
     def run_cases(self) -> list[RunCase]:
         """Every design row resolved (pump, run id), in design order; duplicates share a run id."""

@@ -29,7 +29,7 @@ from typing import Any, Sequence
 import pandas as pd
 
 from model import MODEL_VERSION
-from model.simulate import Scenario, SolverOptions, simulate
+from model.simulate import Scenario, options_for, simulate
 
 from . import batches, processes, store
 from .designs import RunCase
@@ -98,7 +98,8 @@ def _simulate_case(task: RunTask) -> tuple[str, str, dict[str, Any], Any]:
     rc = task.run_case
     if rc.pump is None:
         return STATUS_INVALID, rc.invalid or "invalid parameters", {}, None
-    options = SolverOptions(**task.solver_options) if task.solver_options else None
+    # the solver's own defaults under the options the study gives (fast: atol_pu 1e-6, not the reference's)
+    options = options_for(task.solver, task.solver_options) if task.solver_options else None
     result = simulate(rc.pump, task.scenario, solver=task.solver, options=options,
                       wall_time_limit_s=task.timeout_s, measured=task.measured)
     if result.success:
