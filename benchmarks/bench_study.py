@@ -15,8 +15,11 @@ pays.
 
 ``--baseline DIR``: the same study, in the same invocation, with the code of another checkout
 (e.g. ``git worktree add /tmp/base <commit>``), run first; the ratios compare the two.
+``--rtol R [R ...]``: the same study with this code once more for each ``solver_options: {rtol:
+R}`` (the fast solver's other defaults under it), run last; the ratios compare each with the
+default tolerance (what a looser tolerance costs in accuracy: benchmarks/bench_tolerance.py).
 
-    python benchmarks/bench_study.py [--runs 4000] [--jobs 2] [--rrd] [--baseline DIR] [--keep DIR]
+    python benchmarks/bench_study.py [--runs 4000] [--jobs 2] [--rrd] [--baseline DIR] [--rtol R ...] [--keep DIR]
 """
 from __future__ import annotations
 
@@ -39,7 +42,7 @@ FACTORS = {key: {"scale_range": [0.7, 1.3]} for key in (   # +-30 % around the r
     "valve.hole_diameter")}
 
 
-def study_yaml(folder: Path, name: str, runs: int, jobs: int) -> Path:
+def study_yaml(folder: Path, name: str, runs: int, jobs: int, rtol: float | None = None) -> Path:
     study = {
         "name": name,
         "description": "benchmark: LHS on the dyno-like cycle with the fast solver",
@@ -53,6 +56,8 @@ def study_yaml(folder: Path, name: str, runs: int, jobs: int) -> Path:
         "solver": "fast",
         "timeout_s": 120,
     }
+    if rtol is not None:
+        study["solver_options"] = {"rtol": rtol}
     path = folder / f"{name}.yaml"
     path.write_text(yaml.safe_dump(study, sort_keys=False))
     return path
@@ -224,6 +229,7 @@ def main(argv=None) -> None:
     parser.add_argument("--rrd", action="store_true", help="also the same study with .rrd recordings")
     parser.add_argument("--baseline", type=Path, default=None, help="a checkout of other code to compare with")
     parser.add_argument("--keep", type=Path, default=None, help="keep the results here instead of a temp dir")
+    parser.add_argument("--rtol", type=float, nargs="+", default=[], help="also with solver_options: {rtol: R}")
     args = parser.parse_args(argv)
     tmp = Path(tempfile.mkdtemp(prefix="bench_study_"))
     out = args.keep or tmp / "results"
@@ -241,6 +247,14 @@ def main(argv=None) -> None:
                 results[(label, rrd)] = res
                 report(f"{label}: {args.runs}-run LHS, dyno cycle, solver fast, --jobs {args.jobs}, Parquet"
                        + (" + .rrd" if rrd else " (--no-rrd)"), res, args.runs)
+        for k, rtol in enumerate(args.rtol):
+            study = study_yaml(tmp, f"bench_parquet_rtol{k}", args.runs, args.jobs, rtol)
+            res = run_once(study, out, args.runs, args.jobs, False, REPO)
+            results[("rtol", rtol)] = res
+            report(f"this code, solver_options rtol {rtol:g}: {args.runs}-run LHS, dyno cycle, solver fast, "
+                   f"--jobs {args.jobs}, Parquet (--no-rrd)", res, args.runs)
+            new, old = res, results[("this code", False)]
+            print(f"\n== rtol {rtol:g} / the default tolerance: {old['wall_s'] / new['wall_s']:.2f}x the runs/s")
         if args.baseline:
             for rrd in (False, True) if args.rrd else (False,):
                 new, old = results[("this code", rrd)], results[("baseline", rrd)]
