@@ -56,17 +56,25 @@ DEFAULT_FAST = sim.DEFAULT_OPTIONS["fast"]
 
 
 def accuracy(acc, rtol: float) -> dict:
-    """The fixture's verdicts on the fast solver at this rtol."""
+    """The fixture's verdicts on the fast solver at this rtol (the default put back after)."""
     with_rtol(rtol)
     acc.fast_run.cache_clear()
+    try:
+        return _verdicts(acc)
+    finally:
+        sim.DEFAULT_OPTIONS["fast"] = DEFAULT_FAST
+        acc.fast_run.cache_clear()
+
+
+def _verdicts(acc) -> dict:
     worst, metric_runs, flag_runs, parted_runs, counts = 0.0, [], [], {}, {}
     for name, i in acc.RUNS:
         worst = max(worst, float(acc.series_error(name, i).max()))
         try:
             acc.test_metrics_agree(name, i)
-        except AssertionError as err:
+        except AssertionError as err:     # the flag's assert shows the two ripples, the others a list
             text = str(err)
-            if "oscillating" in text.split("\n")[0] or text.startswith("("):
+            if text.startswith("("):
                 flag_runs.append(acc.run_id(name, i))
             else:
                 metric_runs.append(acc.run_id(name, i))
@@ -76,7 +84,6 @@ def accuracy(acc, rtol: float) -> dict:
                         counts[key] = counts.get(key, 0) + 1
         if acc.parted(name, i):
             parted_runs.setdefault(name, []).append(acc.run_id(name, i))
-    sim.DEFAULT_OPTIONS["fast"] = DEFAULT_FAST
     return {"worst_pu": worst, "metric_runs": metric_runs, "metric_counts": counts, "flag_runs": flag_runs,
             "parted": parted_runs, "runs": len(acc.RUNS)}
 
