@@ -61,7 +61,8 @@ def study_hashes(study: Study) -> dict[str, str]:
 def build_manifest(study: Study, layout: StudyLayout, started_at: str, argv: list[str] | None, backend: str,
                    jobs: int) -> dict[str, Any]:
     return {
-        "study": study.resolved(), "seed": study.seed, "hashes": study_hashes(study), "versions": package_versions(),
+        "study": study.resolved(), "seed": study.seed, "hashes": study_hashes(study),
+        "solver_options_used": study.solver_options_used(), "versions": package_versions(),
         "git": git_commit(), "started_at": started_at, "argv": argv or sys.argv,
         "execution": {"backend": backend, "jobs": jobs, "host": platform.node()},
         "layout": {"runs": "runs.parquet", "design": "design.parquet", "timeseries": "timeseries/",

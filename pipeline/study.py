@@ -122,18 +122,21 @@ class Study:
             "measured_sha256": designs.file_digest(self.measured_path) if self.measured_path else None,
         }
 
-    def hashed_solver_options(self) -> dict[str, Any]:
-        """The solver options as a run's id digests them: ``{}`` when the study gives none (the
-        solver's defaults; the ids stay those of before), else every option the runs integrate
-        with, the solver's defaults filled in (:func:`model.simulate.options_for`), so that the
-        same given options with other defaults under them make other runs."""
-        if not self.solver_options:
-            return {}
+    def solver_options_used(self) -> dict[str, Any]:
+        """Every option the runs integrate with: the study's ``solver_options`` over the solver's
+        own defaults (:func:`model.simulate.options_for`), JSON-safe (an infinite value as
+        ``"inf"``; the per-run wall-time limit is ``timeout_s``, not here)."""
         from model.simulate import options_for
 
         used = options_for(self.solver, self.solver_options).__dict__
         return {k: ("inf" if isinstance(v, float) and math.isinf(v) else v) for k, v in used.items()
                 if k != "wall_time_limit_s"}
+
+    def hashed_solver_options(self) -> dict[str, Any]:
+        """The solver options as a run's id digests them: ``{}`` when the study gives none (the
+        solver's defaults; the ids stay those of before), else :meth:`solver_options_used`, so
+        that the same given options with other defaults under them make other runs."""
+        return self.solver_options_used() if self.solver_options else {}
 
     def run_cases(self) -> list[RunCase]:
         """Every design row resolved (pump, run id), in design order; duplicates share a run id."""

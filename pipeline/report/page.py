@@ -108,7 +108,7 @@ def _header(study: rdata.StudyData) -> str:
         "factors": ", ".join(study.factors) or "none",
         "runs": f"{len(study.runs)}: " + ", ".join(f"{n} {k}" for k, n in counts.items()),
         "scenario": _scenario_text(s["scenario"]),
-        "solver": f"{s.get('solver')} {s.get('solver_options') or ''}".strip(),
+        "solver": _solver_text(s, m.get("solver_options_used")),
         "pump": f"{s.get('pump')}",
         "versions": ", ".join(f"{k} {v}" for k, v in versions.items() if v),
         "git commit": f"{git.get('commit') or 'unknown'}" + (" (uncommitted changes)" if git.get("dirty") else ""),
@@ -116,6 +116,19 @@ def _header(study: rdata.StudyData) -> str:
     }
     items = "".join(f"<dt>{html.escape(k)}</dt><dd>{html.escape(str(v))}</dd>" for k, v in rows.items())
     return (f'<section id="header"><h1>{html.escape(s["name"])}</h1><dl>{items}</dl></section>')
+
+
+def _solver_text(study: dict, used: dict | None) -> str:
+    """'fast: rtol 0.0001, atol_pu 1e-06 (its defaults)' -- the tolerances the runs used (a manifest
+    written before they were recorded: the options the study gave)."""
+    given = study.get("solver_options") or {}
+    if not used:
+        return f"{study.get('solver')} {given or ''}".strip()
+    shown = [k for k in ("method", "rtol", "atol_pu", "max_step_s") if k in used
+             and not (k == "max_step_s" and used[k] == "inf") and not (k == "method" and study.get("solver") == "fast")]
+    text = f"{study.get('solver')}: " + ", ".join(f"{k} {used[k]:g}" if isinstance(used[k], (int, float))
+                                                 else f"{k} {used[k]}" for k in shown)
+    return text + (f" (solver_options: {', '.join(sorted(given))})" if given else " (its defaults)")
 
 
 def _scenario_text(scenario: dict) -> str:

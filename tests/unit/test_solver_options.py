@@ -9,6 +9,7 @@ integrate with once any are given, so a study run before keeps apart from one ru
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -70,3 +71,30 @@ def test_naming_the_fast_solvers_default_tolerance_stores_the_same_runs(doe, mon
         got = {k: s[s.run_id == r].drop(columns="run_id").to_numpy() for (k, s), r in zip(series.items(), (a, b))}
         assert len(got["plain"]) > 0
         np.testing.assert_array_equal(got["plain"], got["named"])
+
+
+def test_the_manifest_and_the_report_name_the_tolerances_the_runs_used(doe, monkeypatch):
+    import json
+
+    from pipeline.report.page import _solver_text
+
+    monkeypatch.chdir(doe.tmp_path)
+    doe.write_study("plain.yaml", name="plain", solver="fast")
+    doe.write_study("loose.yaml", name="loose", solver="fast", solver_options={"rtol": 3e-4})
+    used = {}
+    for name in ("plain", "loose"):
+        doe.invoke("run", f"{name}.yaml", "--no-rrd", rc=0)
+        manifest = json.loads(Path(f"results/{name}/manifest.json").read_text())
+        used[name] = manifest["solver_options_used"]
+        assert _solver_text(manifest["study"], used[name]).startswith("fast: rtol ")
+    assert used["plain"]["rtol"] == fast.DEFAULT_OPTIONS.rtol and used["plain"]["atol_pu"] == 1e-6
+    assert used["loose"]["rtol"] == 3e-4 and used["loose"]["atol_pu"] == 1e-6
+    assert _solver_text({"solver": "fast", "solver_options": {}}, used["plain"]) == \
+        "fast: rtol 0.0001, atol_pu 1e-06 (its defaults)"
+    assert _solver_text({"solver": "fast", "solver_options": {"rtol": 3e-4}}, used["loose"]) == \
+        "fast: rtol 0.0003, atol_pu 1e-06 (solver_options: rtol)"
+    reference = {"method": "LSODA", "rtol": 1e-8, "atol_pu": 1e-9, "max_step_s": 0.5}
+    assert _solver_text({"solver": "reference", "solver_options": {"method": "LSODA"}}, reference) == \
+        "reference: method LSODA, rtol 1e-08, atol_pu 1e-09, max_step_s 0.5 (solver_options: method)"
+    # a manifest from before the field: the options the study gave, as before
+    assert _solver_text({"solver": "fast", "solver_options": {"rtol": 3e-4}}, None) == "fast {'rtol': 0.0003}"
