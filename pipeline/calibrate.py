@@ -502,20 +502,6 @@ class _Loader(ScalarChecks):
         return out
 
 
-    def _solver_options(self) -> dict[str, Any]:
-        from .study import _solver_option_names
-        value = self.data.get("solver_options", {}) or {}
-        if not isinstance(value, dict):
-            raise self.error("solver_options", f"got {value!r}; allowed: a mapping of solver options")
-        allowed = _solver_option_names()
-        for key, v in value.items():
-            if key not in allowed:
-                raise self.error(f"solver_options.{key}", "unknown option; allowed: " + ", ".join(allowed)
-                                 + did_you_mean(key, allowed))
-            if key != "method" and not _is_number(v):
-                raise self.error(f"solver_options.{key}", f"got {v!r}; allowed: a finite number")
-        return dict(value)
-
     def _timeout(self) -> float | None:
         value = self.data.get("timeout_s")
         if value is not None and (not _is_number(value) or value <= 0):

@@ -280,6 +280,30 @@ class ScalarChecks:
                                      "(starting with a letter or digit, no '/'), used as results/<name>")
         return name
 
+    def _solver_options(self) -> dict[str, Any]:
+        """``solver_options``: known names, each within its range, ``method`` one the solver has."""
+        value = self.data.get("solver_options", {}) or {}
+        if not isinstance(value, dict):
+            raise self.error("solver_options", f"got {value!r}; allowed: a mapping of solver options")
+        allowed = _solver_option_names()
+        solver = self.data.get("solver", self.default_solver)
+        for key, v in value.items():
+            if key not in allowed:
+                raise self.error(f"solver_options.{key}", "unknown option; allowed: " + ", ".join(allowed)
+                                 + " (the per-run wall-time limit is timeout_s)" + did_you_mean(key, allowed))
+            if key == "method":
+                methods = SOLVER_METHODS if solver == "reference" else ("Radau",)   # fast: always Radau IIA(5)
+                if v not in methods:
+                    raise self.error("solver_options.method", f"got {v!r}; allowed for solver {solver}: "
+                                     + ", ".join(methods) + did_you_mean(str(v), methods))
+                continue
+            lo, integer, what = _SOLVER_OPTION_RANGES.get(key, (None, False, "a finite number"))
+            ok = _is_number(v) and (not integer or isinstance(v, int)) and (lo is None or v >= lo) \
+                and not (key in ("rtol", "atol_pu", "max_step_s") and v <= 0) and not (key == "rtol" and v >= 1)
+            if not ok:
+                raise self.error(f"solver_options.{key}", f"got {v!r}; allowed: {what}")
+        return dict(value)
+
     def _pump(self) -> tuple[Path, Pump]:
         value = self.data["pump"]
         if not isinstance(value, str) or not value:
@@ -567,29 +591,6 @@ class _Loader(ScalarChecks):
         return path, out
 
     # -- scalars: ScalarChecks ---------------------------------------------------------------
-
-    def _solver_options(self) -> dict[str, Any]:
-        value = self.data.get("solver_options", {}) or {}
-        if not isinstance(value, dict):
-            raise self.error("solver_options", f"got {value!r}; allowed: a mapping of solver options")
-        allowed = _solver_option_names()
-        solver = self.data.get("solver", DEFAULT_SOLVER)
-        for key, v in value.items():
-            if key not in allowed:
-                raise self.error(f"solver_options.{key}", "unknown option; allowed: " + ", ".join(allowed)
-                                 + " (the per-run wall-time limit is timeout_s)" + did_you_mean(key, allowed))
-            if key == "method":
-                methods = SOLVER_METHODS if solver == "reference" else ("Radau",)   # fast: always Radau IIA(5)
-                if v not in methods:
-                    raise self.error("solver_options.method", f"got {v!r}; allowed for solver {solver}: "
-                                     + ", ".join(methods) + did_you_mean(str(v), methods))
-                continue
-            lo, integer, what = _SOLVER_OPTION_RANGES.get(key, (None, False, "a finite number"))
-            ok = _is_number(v) and (not integer or isinstance(v, int)) and (lo is None or v >= lo) \
-                and not (key in ("rtol", "atol_pu", "max_step_s") and v <= 0) and not (key == "rtol" and v >= 1)
-            if not ok:
-                raise self.error(f"solver_options.{key}", f"got {v!r}; allowed: {what}")
-        return dict(value)
 
     def _timeout(self) -> float | None:
         value = self.data.get("timeout_s")

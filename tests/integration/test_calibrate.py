@@ -163,6 +163,11 @@ def _base(doe):
     ({"targets": [{"scenario": "steady", "metric": "regulated_pressure_pa", "value": 0, "unit": "bar"}]},
      "targets[0].norm", ["needed when the value is 0"]),
     ({"fit": {"starts": -1}}, "fit.starts", ["an integer >= 0"]),
+    # solver_options checked as in study files (the calibration's solver is the fast one)
+    ({"solver_options": {"method": "BDF"}}, "solver_options.method", ["allowed for solver fast: Radau"]),
+    ({"solver_options": {"rtol": 2}}, "solver_options.rtol", ["0 < rtol < 1"]),
+    ({"solver_options": {"max_events": 0.5}}, "solver_options.max_events", ["an integer >= 1"]),
+    ({"solver_options": {"rtoll": 1e-3}}, "solver_options.rtoll", ["did you mean 'rtol'?"]),
 ])
 def test_bad_calibration_files_get_one_line_errors(doe, change, key, words):
     path = doe.tmp_path / "bad.yaml"
