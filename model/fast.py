@@ -82,15 +82,13 @@ from numba.extending import intrinsic
 
 from . import kernels, stops
 from .profiles import SpeedProfile
-from .solver import SAMPLE_FRACTIONS, SolverOptions, Trajectory, _atol, output_grid
+from .solver import FAST_OPTIONS, SAMPLE_FRACTIONS, SolverOptions, Trajectory, _atol, output_grid
 from .stops import CRACK_CLOSE, CRACK_OPEN, FREE, LOWER, UPPER, Event, Status
 from .system import OperatingPoint, PumpSystem
 
 __all__ = ["integrate_fast", "operating_points", "equilibria", "jacobian", "DEFAULT_OPTIONS", "KERNELS_DIGEST"]
 
-# Tolerances used when no options are given, sized to the 0.5 % pu accuracy target: over the
-# 202 runs of tests/integration/test_fast_accuracy.py the largest error is ~1e-3 pu.
-DEFAULT_OPTIONS = SolverOptions(rtol=1e-4, atol_pu=1e-6)
+DEFAULT_OPTIONS = FAST_OPTIONS   # the tolerances used when no options are given (model.solver)
 
 _WALL_CHECK_STEPS = 128   # read the wall clock every this many steps (~1 us each: <0.1 % of a run)
 _VELOCITY_RATE = 1e3      # [1/s] velocity tolerance >= position tolerance per millisecond

@@ -11,7 +11,7 @@ import pandas as pd
 from . import metrics as _metrics
 from .params import Pump, with_overrides
 from .profiles import SpeedProfile, SteadySpeeds
-from .solver import SolverOptions, Trajectory, integrate
+from .solver import FAST_OPTIONS, SolverOptions, Trajectory, integrate
 from .stability import modes_at, stability_metrics
 from .steady import characteristic, frame_states
 from .stops import HIT_LOWER, RING, SPOOL, Event, Status
@@ -25,15 +25,10 @@ def _fast(system, profile, output_rate_hz, options):
     return integrate_fast(system, profile, output_rate_hz, options)
 
 
-def _fast_options():
-    from .fast import DEFAULT_OPTIONS  # tolerances sized to its accuracy target
-    return DEFAULT_OPTIONS
-
-
 # name -> integrate(system, profile, output_rate_hz, options) -> Trajectory
 SOLVERS: dict[str, Callable[..., Trajectory]] = {"reference": integrate, "fast": _fast}
 # name -> the options used when the caller gives none
-DEFAULT_OPTIONS: dict[str, Callable[[], SolverOptions]] = {"reference": SolverOptions, "fast": _fast_options}
+DEFAULT_OPTIONS: dict[str, Callable[[], SolverOptions]] = {"reference": SolverOptions, "fast": lambda: FAST_OPTIONS}
 
 
 def options_for(solver: str, given: Mapping[str, Any] | None = None) -> SolverOptions:

@@ -55,6 +55,12 @@ class SolverOptions:
     max_zero_length_restarts: int = 1000
 
 
+# The compiled solver's (model.fast) tolerances when none are given, sized to the 0.5 % pu accuracy
+# target: over the runs of tests/integration/test_fast_accuracy.py the largest error is ~3e-3 pu.
+# Here, not in model.fast, so that knowing them (a study's run ids, its manifest) imports no numba.
+FAST_OPTIONS = SolverOptions(rtol=1e-4, atol_pu=1e-6)
+
+
 @dataclass(frozen=True)
 class Trajectory:
     """What both integrators return: outputs on the grid, the solver's own steps, its events and

@@ -98,3 +98,20 @@ def test_the_manifest_and_the_report_name_the_tolerances_the_runs_used(doe, monk
         "reference: method LSODA, rtol 1e-08, atol_pu 1e-09, max_step_s 0.5 (solver_options: method)"
     # a manifest from before the field: the options the study gave, as before
     assert _solver_text({"solver": "fast", "solver_options": {"rtol": 3e-4}}, None) == "fast {'rtol': 0.0003}"
+
+
+def test_the_defaults_are_known_without_loading_the_compiled_solver(doe):
+    """The command's process hashes the options (run ids) and writes them into the manifest before
+    the first run; numba (~0.2-0.3 s to import) stays in the workers, which load it meanwhile."""
+    import subprocess
+    import sys
+
+    path = doe.write_study(solver="fast", solver_options={"rtol": 3e-4})
+    code = ("import sys; from pipeline.study import load_study; from pipeline.manifest import build_manifest; "
+            "from pipeline.store import StudyLayout; "
+            f"s = load_study({str(path)!r}); ids = [r.run_id for r in s.run_cases()]; "
+            f"m = build_manifest(s, StudyLayout({str(doe.tmp_path / 'out')!r}), 'now', [], 'loky', 1); "
+            "print(m['solver_options_used']['atol_pu'], 'numba' in sys.modules)")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, cwd=doe.repo)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split() == ["1e-06", "False"]
