@@ -30,7 +30,6 @@ if _COMMAND and zygote.wanted(sys.argv):
     zygote.start_now()   # `vdop-doe run`: the workers' zygote preloads on another core while this process imports
     gc.disable()         # no garbage collection until the runs start (_collect_from_now)
 
-import click  # noqa: E402 - after one_thread()
 import pandas as pd  # noqa: E402
 import typer  # noqa: E402
 from typer.core import TyperGroup  # noqa: E402
@@ -55,14 +54,9 @@ _DISK_HINTS = {errno.ENOSPC: "the disk is full; free space and run the same comm
 def _usage_and_exits() -> tuple[type[BaseException], ...]:
     """The exceptions typer turns into its own message and exit code (a bad option value: exit 2).
 
-    Newer typer releases parse with a vendored copy of click (``typer._click``) whose exceptions
-    are not click's: both are passed through, or a mistyped ``--backend foo`` would read as a bug."""
-    kinds = [typer.Exit, typer.Abort, click.exceptions.Exit, click.ClickException, click.exceptions.Abort]
-    try:
-        from typer._click import exceptions as vendored
-    except ImportError:
-        return tuple(kinds)
-    return tuple(kinds + [getattr(vendored, name) for name in ("ClickException", "Exit", "Abort") if hasattr(vendored, name)])
+    typer >= 0.29 parses with its own copy of click, whose exceptions all derive from the public
+    :class:`typer.TyperException`; click itself is not a dependency (nor imported)."""
+    return typer.Exit, typer.Abort, typer.TyperException
 
 
 _USAGE_AND_EXITS = _usage_and_exits()
