@@ -23,7 +23,7 @@ import yaml
 __all__ = [
     "ParameterError", "Geometry", "Oil", "Circuit", "Spool", "Valve", "Orifice", "Ring",
     "PerUnit", "Leakage", "Relief", "Chamber", "Gallery", "Pump", "FLOW_LAWS", "CD_MODELS", "pump_from_dict", "load_pump", "with_overrides",
-    "get_value", "numeric_keys", "to_dict", "section_dict",
+    "get_value", "numeric_keys", "to_dict", "section_dict", "unit_of",
 ]
 
 FLOW_LAWS = ("poiseuille", "orifice", "combined")
@@ -232,7 +232,7 @@ class Circuit:
     # the oil temperature at which both laws were measured; set, they follow the oil: the linear
     # (laminar) term scales with mu(T)/mu(T_ref), the higher ones with rho(T)/rho(T_ref)
     # (kernels.circuit_at_temperature; docs/model.md, "Oil temperature"); null: fixed laws
-    reference_temperature_c: float | None = None
+    reference_temperature_c: float | None = field(default=None, metadata={"unit": "degC"})
 
     def __post_init__(self):
         g = _coefficients("circuit.gallery_coefficients", self.gallery_coefficients, 2)
@@ -560,7 +560,8 @@ class _SafeFloatLoader(yaml.SafeLoader):
 
     * reads YAML 1.2 floats such as ``1e9`` and ``4.566e8`` as numbers (YAML 1.1 leaves them strings);
     * refuses a key given twice in one mapping (PyYAML keeps the last one silently, so a pasted
-      second ``spring_rate:`` line would drop levels), naming the key and both lines;
+      second ``spring_rate:`` line would drop levels), naming the key and both lines (both columns
+      when a flow mapping ``{a: 1, a: 2}`` repeats it on one line);
     * refuses a document that expands to more than :data:`MAX_YAML_NODES` nodes through its
       aliases (an "alias bomb": nine nested aliases of ten items each make 10**9 strings once
       anything walks them) and recursive aliases.
@@ -579,19 +580,22 @@ class _SafeFloatLoader(yaml.SafeLoader):
 
     def construct_mapping(self, node, deep=False):
         if isinstance(node, yaml.MappingNode):
-            seen: dict[Any, int] = {}
-            for key_node, _ in node.value:
+            seen: dict[Any, tuple[int, Any]] = {}
+            for i, (key_node, _) in enumerate(node.value):
                 if key_node.tag == "tag:yaml.org,2002:merge":
                     continue
                 key = self.construct_object(key_node, deep=True)
+                mark = key_node.start_mark
                 try:
-                    first = seen.setdefault(key, key_node.start_mark.line + 1)
+                    at, first = seen.setdefault(key, (i, mark))
                 except TypeError:      # an unhashable key: the base class reports it
                     continue
-                if first != key_node.start_mark.line + 1:
+                if at != i:   # by position, not line: a flow mapping {a: 1, a: 2} repeats a key on one line
+                    where = (f"at lines {first.line + 1} and {mark.line + 1}" if first.line != mark.line else
+                             f"at line {mark.line + 1}, columns {first.column + 1} and {mark.column + 1}")
                     raise yaml.constructor.ConstructorError(
-                        None, None, f"duplicate key {str(key)[:80]!r} at lines {first} and "
-                                    f"{key_node.start_mark.line + 1}; allowed: each key once per mapping", None)
+                        None, None, f"duplicate key {str(key)[:80]!r} {where}; allowed: each key once per mapping",
+                        None)
         return super().construct_mapping(node, deep=deep)
 
 
@@ -701,6 +705,21 @@ def numeric_keys(pump: Pump) -> list[str]:
             elif f.metadata.get("optional"):
                 keys.append(f"{name}.{f.name}")
     return keys
+
+
+def unit_of(key: str) -> str | None:
+    """The SI unit of a dotted pump-file key, from its field's metadata (the one table of units:
+    error messages, ``vdop-doe params`` and the report's axis labels read it): ``spool.spring_rate``
+    -> ``"N/m"``, ``""`` for a dimensionless number (``leakage.slip_coefficient``), None for a key
+    that is no numeric parameter (``valve.flow_law``, an unknown key)."""
+    section, _, name = key.partition(".")
+    cls = SECTIONS.get(section)
+    if cls is None:
+        return None
+    for f in dataclasses.fields(cls):
+        if f.name == name and ("lo" in f.metadata or "unit" in f.metadata):
+            return f.metadata.get("unit", "")
+    return None
 
 
 def _split_key(pump: Pump, key: str) -> tuple[str, str]:
