@@ -199,6 +199,33 @@ PROFILES: dict[str, tuple[Callable[..., Any], tuple[str, ...], tuple[str, ...]]]
 }
 
 
+# the unit of each number of a profile mapping; a list key holds one number per point
+_NUMBER_KEYS = {"start_rpm": "rpm", "end_rpm": "rpm", "duration_s": "s", "hold_s": "s", "transition_s": "s"}
+_LIST_KEYS = {"times_s": "s", "speeds_rpm": "rpm", "temperatures_c": "degC"}
+
+
+def _is_real(value: Any) -> bool:
+    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, (bool, np.bool_))
+
+
+def _check_numbers(d: Mapping[str, Any]) -> None:
+    """A text (or true, null, a list) where a number belongs, refused by name before any arithmetic
+    (else it surfaces as Python's own message, e.g. "Unknown format code 'g' for object of type
+    'str'").  Finite values and ranges are the builders' checks."""
+    for key, unit in _NUMBER_KEYS.items():
+        if key in d and not _is_real(d[key]):
+            raise ProfileError(f"profile.{key}: got {d[key]!r:.80}; allowed: a number [{unit}]")
+    for key, unit in _LIST_KEYS.items():
+        if key not in d or (key == "temperatures_c" and d[key] is None):
+            continue
+        values = d[key]
+        if isinstance(values, (str, bytes, Mapping)) or not hasattr(values, "__iter__"):
+            raise ProfileError(f"profile.{key}: got {values!r:.80}; allowed: a list of numbers [{unit}]")
+        for i, v in enumerate(values):
+            if not _is_real(v):
+                raise ProfileError(f"profile.{key}[{i}]: got {v!r:.80}; allowed: a number [{unit}]")
+
+
 def profile_from_dict(d: Mapping[str, Any], base_dir: Path | None = None):
     """Build a profile from ``{kind: ramp|steps|table|steady, ...}``; relative paths from base_dir."""
     if not isinstance(d, Mapping) or "kind" not in d:
@@ -216,6 +243,7 @@ def profile_from_dict(d: Mapping[str, Any], base_dir: Path | None = None):
             raise ProfileError(f"profile.{key}: missing for kind {kind!r}")
     if kind == "table" and "path" not in d and not {"times_s", "speeds_rpm"} <= set(d):
         raise ProfileError("profile: kind 'table' needs 'path' or both 'times_s' and 'speeds_rpm'")
+    _check_numbers(d)
     try:
         return builder(d, base_dir)
     except (TypeError, ValueError) as err:

@@ -256,6 +256,18 @@ DESIGNS: dict[str, Design] = {
 }
 
 
+def as_integer(value: Any) -> int | None:
+    """``value`` as an int when it is one -- an int, or a float with an integral value (YAML reads
+    ``samples: 1e3`` as 1000.0) -- else None (true/false are not integers)."""
+    if isinstance(value, bool):
+        return None
+    if isinstance(value, int):
+        return value
+    if isinstance(value, float) and math.isfinite(value) and value.is_integer():
+        return int(value)
+    return None
+
+
 def check_design(name: str, raw_options: Mapping[str, Any], factors: list[Factor]) -> dict[str, Any]:
     """Validate a design against its factors; return its options with defaults filled in."""
     if name not in DESIGNS:
@@ -271,8 +283,10 @@ def check_design(name: str, raw_options: Mapping[str, Any], factors: list[Factor
         value = raw_options.get(key, default)
         if value is None:
             raise DesignError(f"design.{key}", f"missing; {name!r} needs {key} ({kind.__name__})")
-        if kind is int and (isinstance(value, bool) or not isinstance(value, int) or value < 1):
-            raise DesignError(f"design.{key}", f"got {value!r}; allowed: an integer >= 1")
+        if kind is int:
+            if as_integer(value) is None or as_integer(value) < 1:
+                raise DesignError(f"design.{key}", f"got {value!r}; allowed: an integer >= 1")
+            value = as_integer(value)
         if kind is bool and not isinstance(value, bool):
             raise DesignError(f"design.{key}", f"got {value!r}; allowed: true or false")
         if kind in (list, str) and not isinstance(value, kind):

@@ -44,6 +44,7 @@ _REQUIRED = ("name", "pump", "scenario", "design")
 SCENARIO_KEYS = ("profile", "output_rate_hz", "oil_temperature_c")
 FACTOR_KINDS = ("scale", "values", "range", "scale_range")
 SAFE_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,99}$")
+_PROFILE_KEY = re.compile(r"^(profile\.[A-Za-z_]+(?:\[\d+\])?): (.*)$", re.S)
 DEFAULT_SOLVER = "reference"
 MEASURED_COLUMNS = {"gallery_pressure_pa": 1.0, "gallery_pressure_bar": 1.0e5}   # -> Pa
 # bounds checked before anything is built (raised with --max-runs / --max-samples):
@@ -298,11 +299,13 @@ class ScalarChecks:
                                      + ", ".join(methods) + did_you_mean(str(v), methods))
                 continue
             lo, integer, what = _SOLVER_OPTION_RANGES.get(key, (None, False, "a finite number"))
-            ok = _is_number(v) and (not integer or isinstance(v, int)) and (lo is None or v >= lo) \
+            ok = _is_number(v) and (not integer or designs.as_integer(v) is not None) and (lo is None or v >= lo) \
                 and not (key in ("rtol", "atol_pu", "max_step_s") and v <= 0) and not (key == "rtol" and v >= 1)
             if not ok:
                 raise self.error(f"solver_options.{key}", f"got {v!r}; allowed: {what}")
-        return dict(value)
+        # an integral float (max_events: 1e3) as the int it is: the same options, the same run ids
+        return {k: designs.as_integer(v) if k in _SOLVER_OPTION_RANGES and _SOLVER_OPTION_RANGES[k][1] else v
+                for k, v in value.items()}
 
     def _pump(self) -> tuple[Path, Pump]:
         value = self.data["pump"]
@@ -319,15 +322,15 @@ class ScalarChecks:
             raise self.error("pump", str(err)) from None
 
     def _int(self, key: str, default: int, lo: int) -> int:
-        value = self.data.get(key, default)
-        if isinstance(value, bool) or not isinstance(value, int) or value < lo:
-            raise self.error(key, f"got {value!r}; allowed: an integer >= {lo}")
+        value = designs.as_integer(self.data.get(key, default))   # 1e3 is 1000 (YAML reads it as a float)
+        if value is None or value < lo:
+            raise self.error(key, f"got {self.data.get(key, default)!r}; allowed: an integer >= {lo}")
         return value
 
     def _jobs(self) -> int:
-        value = self.data.get("jobs", 1)
-        if isinstance(value, bool) or not isinstance(value, int) or not (value >= 1 or value == -1):
-            raise self.error("jobs", f"got {value!r}; allowed: an integer >= 1, or -1 for all cores")
+        value = designs.as_integer(self.data.get("jobs", 1))
+        if value is None or not (value >= 1 or value == -1):
+            raise self.error("jobs", f"got {self.data.get('jobs', 1)!r}; allowed: an integer >= 1, or -1 for all cores")
         return value
 
     def _solver(self) -> str:
@@ -397,6 +400,9 @@ class _Loader(ScalarChecks):
         try:
             profile = profile_from_dict(scenario["profile"], base_dir=self.source.parent)
         except ProfileError as err:
+            named = _PROFILE_KEY.match(str(err))    # "profile.end_rpm: got ..." names its key
+            if named:
+                raise self.error(f"scenario.{named[1]}", named[2]) from None
             raise self.error("scenario", str(err)) from None
         rate = scenario.get("output_rate_hz", 10.0)
         if not _is_number(rate) or rate <= 0:

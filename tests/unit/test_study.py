@@ -79,7 +79,7 @@ def error_of(path, overrides=None) -> StudyError:
      "design.samples", "missing"),
     ({"design": "latin_hypercub"}, "design", "did you mean 'latin_hypercube'"),
     ({"scenario": {"profile": {"kind": "table", "path": "nowhere.csv"}}}, "scenario", "does not exist"),
-    ({"scenario": {"profile": {"kind": "ramp", "start_rpm": 0}}}, "scenario", "end_rpm"),
+    ({"scenario": {"profile": {"kind": "ramp", "start_rpm": 0}}}, "scenario.profile.end_rpm", "missing"),
     ({"scenario": {"profile": dict(THESIS_RAMP), "rate": 3}}, "scenario.rate", "unknown key"),
     ({"name": "../escape"}, "name", "one folder name"),
     ({"name": "a/b"}, "name", "one folder name"),
