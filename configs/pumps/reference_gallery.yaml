@@ -12,18 +12,50 @@
 # Time constant of the gallery with the spool shut: tau = V g1 / K = 7e-4 x 4.566e8 / 1e9 = 0.32 ms.
 name: reference_gallery
 description: Representative 7-vane VDOP of a 3.2 L diesel, 5W-30 at 110 C, with a 0.7 L gallery+line volume; 1 pu = 3.0 bar gallery
-geometry: {ring_radius: 0.028, rotor_radius: 0.024, height: 0.020, vanes: 7,
-           vane_thickness: 0.0018, max_eccentricity: 0.0038, speed_ratio: 1.0}
-oil: {density: 797.5, kinematic_viscosity: 7.95e-6, bulk_modulus: 1.0e9}
+geometry:
+  ring_radius: 0.028            # [m]
+  rotor_radius: 0.024           # [m]
+  height: 0.020                 # [m]
+  vanes: 7                      # [-]
+  vane_thickness: 0.0018        # [m]
+  max_eccentricity: 0.0038      # [m]
+  speed_ratio: 1.0              # [-]
+oil:
+  density: 797.5                # [kg/m3]
+  kinematic_viscosity: 7.95e-6  # [m2/s]
+  bulk_modulus: 1.0e9           # [Pa]
 circuit:
   gallery_coefficients: [-3.04e4, 4.566e8]     # P_g = c0 + c1*Q [Pa], Q [m3/s], clamped >= 0
   ofca_coefficients: [0.0, 3.6e7, 8.1e10]      # dP = c0 + c1*Q + c2*Q^2 [Pa]
-  control_flow_to_engine: true
-spool: {diameter: 0.012, mass: 0.010, spring_rate: 18279.6, precompression: 0.00107395, overlap: 0.0,
-        contact_length: 0.015, clearance: 15.0e-6, damping: 30.0}   # damping null -> eq 2.14
-valve: {hole_diameter: 0.004, wall_thickness: 0.003, flow_law: combined}   # thesis mode: poiseuille (eq 2.10)
-orifice: {diameter: 0.00226695, discharge_coefficient: 0.611}
-ring: {mass: 0.30, pilot_area: 6.0e-4, spring_area: 6.0e-4, spring_rate: 5000.0, precompression: 0.00634073,
-       contact_area: 4.147e-3, clearance: 30.0e-6, damping: 3700.0}   # null -> contact_area*mu/clearance
-per_unit: {pressure: 3.0e5, flow: 7.23e-4}     # bases for pu outputs
-gallery: {volume: 7.0e-4, bulk_modulus: null}   # V_g [m3] of gallery, filter, cooler and lines; null -> oil.bulk_modulus
+  control_flow_to_engine: true  # true | false
+spool:                          # damping null -> eq 2.14
+  diameter: 0.012               # [m]
+  mass: 0.010                   # [kg]
+  spring_rate: 18279.6          # [N/m]
+  precompression: 0.00107395    # [m]
+  overlap: 0.0                  # [m]
+  contact_length: 0.015         # [m]
+  clearance: 15.0e-6            # [m]
+  damping: 30.0                 # [N s/m]
+valve:                          # thesis mode: poiseuille (eq 2.10)
+  hole_diameter: 0.004          # [m]
+  wall_thickness: 0.003         # [m]
+  flow_law: combined            # poiseuille | orifice | combined
+orifice:
+  diameter: 0.00226695          # [m]
+  discharge_coefficient: 0.611  # [-]
+ring:                           # damping null -> contact_area*mu/clearance
+  mass: 0.30                    # [kg]
+  pilot_area: 6.0e-4            # [m2]
+  spring_area: 6.0e-4           # [m2]
+  spring_rate: 5000.0           # [N/m]
+  precompression: 0.00634073    # [m]
+  contact_area: 4.147e-3        # [m2]
+  clearance: 30.0e-6            # [m]
+  damping: 3700.0               # [N s/m]
+per_unit:                       # bases for pu outputs
+  pressure: 3.0e5               # [Pa]
+  flow: 7.23e-4                 # [m3/s]
+gallery:                        # V_g [m3] of gallery, filter, cooler and lines; bulk_modulus null -> oil.bulk_modulus
+  volume: 7.0e-4                # [m3]
+  bulk_modulus: null            # [Pa]
