@@ -442,5 +442,36 @@ def report(
             typer.echo(f"no browser here; open {path} on a machine with one")
 
 
+@app.command()
+def params(
+    pump_file: Annotated[Optional[Path], typer.Argument(help="Pump file (YAML) whose values the table shows (default: configs/pumps/reference.yaml).")] = None,
+    key: Annotated[Optional[str], typer.Option("--key", help="Only this key of a pump or study file, e.g. spool.spring_rate.")] = None,
+) -> None:
+    """Every key of a pump file and a study file: meaning, SI unit, the pump's value, allowed
+    values, default and the thesis equation it enters (the table of docs/parameters.md)."""
+    from model.params import ParameterError, load_pump
+
+    from . import parameters
+
+    path = parameters.REFERENCE_PUMP if pump_file is None else pump_file
+    if pump_file is None and not path.is_file():
+        raise _fail(f"{path}: not found (an installed vdop-doe ships no configs/); allowed: a pump file, "
+                    "vdop-doe params PUMP.yaml")
+    try:
+        rows = parameters.all_rows(load_pump(path))
+    except ParameterError as err:
+        raise _fail(str(err)) from None
+    if key is None:
+        typer.echo(parameters.text_table(rows, width=40))
+        return
+    try:
+        found = parameters.find_row(key, rows)
+    except parameters.KeyNotFound:
+        close = parameters.close_keys(key, rows)
+        hint = f" (did you mean {', '.join(close)}?)" if close else " (vdop-doe params lists them)"
+        raise _fail(f"--key: got {key!r}; allowed: a key of a pump or study file{hint}") from None
+    typer.echo(parameters.text_table(found))
+
+
 if __name__ == "__main__":
     app()
