@@ -42,6 +42,9 @@ class ParameterError(ValueError):
         return ParameterError(self.key, self.detail, source)
 
 
+# The upper bounds of the fields are physically generous on purpose (any oil pump, a scooter's to a
+# ship's: metres, tonnes, 1e9 N/m springs): they refuse a slip of the keyboard such as 1e30, not an
+# unusual design, whose validity the model's warnings judge (model.simulate.WARNINGS).
 def _num(lo=None, hi=None, *, lo_open=False, hi_open=False, integer=False, optional=False,
          default=dataclasses.MISSING, unit=""):
     """Field with a numeric range used by :func:`_check`."""
@@ -112,16 +115,16 @@ class Geometry(_Checked):
     """Rotor, ring and vanes (Fig 2.4)."""
 
     _section = "geometry"
-    ring_radius: float = _num(0.0, lo_open=True, unit="m")
-    rotor_radius: float = _num(0.0, lo_open=True, unit="m")
-    height: float = _num(0.0, lo_open=True, unit="m")
-    vanes: int = _num(2, integer=True)
-    vane_thickness: float = _num(0.0, unit="m")
-    max_eccentricity: float = _num(0.0, lo_open=True, unit="m")
-    speed_ratio: float = _num(0.0, lo_open=True, default=1.0)
+    ring_radius: float = _num(0.0, 1.0, lo_open=True, unit="m")
+    rotor_radius: float = _num(0.0, 1.0, lo_open=True, unit="m")
+    height: float = _num(0.0, 1.0, lo_open=True, unit="m")
+    vanes: int = _num(2, 64, integer=True)
+    vane_thickness: float = _num(0.0, 0.1, unit="m")
+    max_eccentricity: float = _num(0.0, 0.5, lo_open=True, unit="m")
+    speed_ratio: float = _num(0.0, 100.0, lo_open=True, default=1.0)
     # pump shaft speed up to which the inlet fills the chambers; the model has no inlet, so above
     # it it would go on regulating as if it did (model.steady.characteristic warns, simulate says so)
-    max_speed_rpm: float = _num(0.0, lo_open=True, default=6000.0, unit="rpm")
+    max_speed_rpm: float = _num(0.0, 1e5, lo_open=True, default=6000.0, unit="rpm")
 
     def __post_init__(self):
         super().__post_init__()
@@ -149,13 +152,13 @@ class Oil(_Checked):
     """
 
     _section = "oil"
-    density: float | None = _num(0.0, lo_open=True, optional=True, default=None, unit="kg/m3")
-    kinematic_viscosity: float | None = _num(0.0, lo_open=True, optional=True, default=None, unit="m2/s")
-    bulk_modulus: float = _num(0.0, lo_open=True, default=1.0e9, unit="Pa")
+    density: float | None = _num(0.0, 3000.0, lo_open=True, optional=True, default=None, unit="kg/m3")
+    kinematic_viscosity: float | None = _num(0.0, 1.0, lo_open=True, optional=True, default=None, unit="m2/s")
+    bulk_modulus: float = _num(0.0, 1e12, lo_open=True, default=1.0e9, unit="Pa")
     temperature_c: float | None = _num(-40.0, 200.0, optional=True, default=None, unit="degC")
-    walther_a: float = _num(0.0, lo_open=True, default=7.9999)
-    walther_b: float = _num(0.0, lo_open=True, default=3.1077)
-    density_15c: float | None = _num(0.0, lo_open=True, optional=True, default=None, unit="kg/m3")
+    walther_a: float = _num(0.0, 100.0, lo_open=True, default=7.9999)
+    walther_b: float = _num(0.0, 100.0, lo_open=True, default=3.1077)
+    density_15c: float | None = _num(0.0, 3000.0, lo_open=True, optional=True, default=None, unit="kg/m3")
 
     def __post_init__(self):
         super().__post_init__()
@@ -277,8 +280,8 @@ class Relief(_Checked):
     """
 
     _section = "relief"
-    cracking_pressure: float | None = _num(0.0, lo_open=True, optional=True, default=None, unit="Pa")
-    flow_gain: float = _num(0.0, lo_open=True, default=1.0e-8, unit="m3/(s Pa)")
+    cracking_pressure: float | None = _num(0.0, 1e9, lo_open=True, optional=True, default=None, unit="Pa")
+    flow_gain: float = _num(0.0, 1e-3, lo_open=True, default=1.0e-8, unit="m3/(s Pa)")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -286,14 +289,14 @@ class Spool(_Checked):
     """Pilot spool valve (eq 2.6)."""
 
     _section = "spool"
-    diameter: float = _num(0.0, lo_open=True, unit="m")
-    mass: float = _num(0.0, lo_open=True, unit="kg")
-    spring_rate: float = _num(0.0, lo_open=True, unit="N/m")
-    precompression: float = _num(0.0, default=0.0, unit="m")
-    overlap: float = _num(0.0, default=0.0, unit="m")
-    contact_length: float = _num(0.0, lo_open=True, unit="m")
-    clearance: float = _num(0.0, lo_open=True, unit="m")
-    damping: float | None = _num(0.0, optional=True, default=None, unit="N s/m")
+    diameter: float = _num(0.0, 0.5, lo_open=True, unit="m")
+    mass: float = _num(0.0, 100.0, lo_open=True, unit="kg")
+    spring_rate: float = _num(0.0, 1e9, lo_open=True, unit="N/m")
+    precompression: float = _num(0.0, 1.0, default=0.0, unit="m")
+    overlap: float = _num(0.0, 0.1, default=0.0, unit="m")
+    contact_length: float = _num(0.0, 1.0, lo_open=True, unit="m")
+    clearance: float = _num(0.0, 0.01, lo_open=True, unit="m")
+    damping: float | None = _num(0.0, 1e7, optional=True, default=None, unit="N s/m")
 
     @property
     def area(self) -> float:
@@ -310,8 +313,8 @@ class Valve(_Checked):
     alone, "thesis mode") or ``orifice``; docs/model.md, "Valve window flow law", says why.
     """
 
-    hole_diameter: float = _num(0.0, lo_open=True, unit="m")
-    wall_thickness: float = _num(0.0, lo_open=True, unit="m")
+    hole_diameter: float = _num(0.0, 0.1, lo_open=True, unit="m")
+    wall_thickness: float = _num(0.0, 0.1, lo_open=True, unit="m")
     flow_law: str = "combined"
     discharge_coefficient: float = _num(0.0, 1.0, lo_open=True, default=0.611)
 
@@ -328,10 +331,10 @@ class Valve(_Checked):
 class Orifice(_Checked):
     """Restrictor (jet) between pump outlet and spring chamber (eq 2.11)."""
 
-    diameter: float = _num(0.0, lo_open=True, unit="m")
+    diameter: float = _num(0.0, 0.1, lo_open=True, unit="m")
     discharge_coefficient: float = _num(0.0, 1.0, lo_open=True, default=0.611)
     cd_model: str = "constant"
-    wuest_delta: float = _num(0.0, lo_open=True, default=0.2)
+    wuest_delta: float = _num(0.0, 100.0, lo_open=True, default=0.2)
 
     _section = "orifice"
 
@@ -351,21 +354,21 @@ class Ring(_Checked):
     """Translational control ring (eq 2.1)."""
 
     _section = "ring"
-    mass: float = _num(0.0, lo_open=True, unit="kg")
-    pilot_area: float = _num(0.0, lo_open=True, unit="m2")
-    spring_area: float = _num(0.0, lo_open=True, unit="m2")
-    spring_rate: float = _num(0.0, lo_open=True, unit="N/m")
-    precompression: float = _num(0.0, default=0.0, unit="m")
-    contact_area: float = _num(0.0, lo_open=True, unit="m2")
-    clearance: float = _num(0.0, lo_open=True, unit="m")
-    damping: float | None = _num(0.0, optional=True, default=None, unit="N s/m")
+    mass: float = _num(0.0, 1000.0, lo_open=True, unit="kg")
+    pilot_area: float = _num(0.0, 1.0, lo_open=True, unit="m2")
+    spring_area: float = _num(0.0, 1.0, lo_open=True, unit="m2")
+    spring_rate: float = _num(0.0, 1e9, lo_open=True, unit="N/m")
+    precompression: float = _num(0.0, 1.0, default=0.0, unit="m")
+    contact_area: float = _num(0.0, 1.0, lo_open=True, unit="m2")
+    clearance: float = _num(0.0, 0.01, lo_open=True, unit="m")
+    damping: float | None = _num(0.0, 1e7, optional=True, default=None, unit="N s/m")
 
 
 @dataclass(frozen=True, kw_only=True)
 class PerUnit(_Checked):
     _section = "per_unit"
-    pressure: float = _num(0.0, lo_open=True, default=3.0e5, unit="Pa")
-    flow: float = _num(0.0, lo_open=True, default=7.23e-4, unit="m3/s")
+    pressure: float = _num(0.0, 1e9, lo_open=True, default=3.0e5, unit="Pa")
+    flow: float = _num(0.0, 10.0, lo_open=True, default=7.23e-4, unit="m3/s")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -383,8 +386,8 @@ class Chamber(_Checked):
 
     _section = "chamber"
     compressible: bool = False
-    volume: float | None = _num(0.0, lo_open=True, optional=True, default=None, unit="m3")
-    bulk_modulus: float | None = _num(0.0, lo_open=True, optional=True, default=None, unit="Pa")
+    volume: float | None = _num(0.0, 10.0, lo_open=True, optional=True, default=None, unit="m3")
+    bulk_modulus: float | None = _num(0.0, 1e12, lo_open=True, optional=True, default=None, unit="Pa")
 
     def __post_init__(self):
         super().__post_init__()
@@ -409,8 +412,8 @@ class Gallery(_Checked):
     """
 
     _section = "gallery"
-    volume: float | None = _num(0.0, lo_open=True, optional=True, default=None, unit="m3")
-    bulk_modulus: float | None = _num(0.0, lo_open=True, optional=True, default=None, unit="Pa")
+    volume: float | None = _num(0.0, 10.0, lo_open=True, optional=True, default=None, unit="m3")
+    bulk_modulus: float | None = _num(0.0, 1e12, lo_open=True, optional=True, default=None, unit="Pa")
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -119,7 +119,7 @@ def test_a_fixed_pump_with_a_relief_valve_uses_more_energy_than_the_vdop_above_o
 def test_bad_leakage_and_relief_values_are_refused(reference_pump):
     with pytest.raises(ParameterError, match=r"leakage.slip_coefficient: got -1e-08; allowed: a number >= 0"):
         with_overrides(reference_pump, {"leakage.slip_coefficient": -1e-8})
-    with pytest.raises(ParameterError, match=r"relief.cracking_pressure: got 0; allowed: a number > 0 \[Pa\] or null"):
+    with pytest.raises(ParameterError, match=r"relief.cracking_pressure: got 0; allowed: a number > 0 and <= 1e\+09 \[Pa\] or null"):
         with_overrides(reference_pump, {"relief.cracking_pressure": 0.0})
     with pytest.raises(ParameterError, match=r"relief.flow_gain: got 0; allowed: a number > 0"):
         with_overrides(reference_pump, {"relief.flow_gain": 0.0})

@@ -59,7 +59,7 @@ BAD_CASES = [
     ("missing value", _drop("ring", "mass"), "ring.mass", r"missing; allowed: a number > 0"),
     ("missing section", lambda d: d.pop("valve"), "valve", r"missing section"),
     ("non-numeric", _set("ring", "spring_rate", "stiff"), "ring.spring_rate", r"'stiff', not a number"),
-    ("negative mass", _set("spool", "mass", -0.01), "spool.mass", r"got -0.01; allowed: a number > 0 \[kg\]"),
+    ("negative mass", _set("spool", "mass", -0.01), "spool.mass", r"got -0.01; allowed: a number > 0 and <= 100 \[kg\]"),
     ("negative area", _set("ring", "pilot_area", -6e-4), "ring.pilot_area", r"got -0.0006; allowed: a number > 0"),
     ("rotor + e_max >= R", _set("geometry", "max_eccentricity", 0.004), "geometry.max_eccentricity",
      r"rotor_radius \+ max_eccentricity must be < ring_radius"),
