@@ -17,6 +17,7 @@ import signal
 import sys
 import traceback
 from enum import Enum
+from importlib import metadata
 from pathlib import Path
 from typing import Annotated, Optional
 
@@ -34,7 +35,7 @@ import pandas as pd  # noqa: E402
 import typer  # noqa: E402
 from typer.core import TyperGroup  # noqa: E402
 
-from . import store, texts  # noqa: E402
+from . import store, texts, usage  # noqa: E402
 from .planning import run_matrix, unique_cases  # noqa: E402
 from .runner import OverviewOptions, run_checked, summary_lines  # noqa: E402
 from .store import CorruptFileError, LockError, PathError  # noqa: E402
@@ -68,6 +69,27 @@ class _Commands(TyperGroup):
     3, an interruption 130 (Ctrl-C) or 143 (SIGTERM); anything else is a bug: its traceback, a
     hint to report it, exit 70."""
 
+    def main(self, args=None, prog_name=None, complete_var=None, standalone_mode=True, **extra):
+        """typer's main, its usage errors one line (:func:`pipeline.usage.usage_line`, exit 2) and
+        a closed stdout pipe a quiet exit 141 (:mod:`pipeline.usage`)."""
+        if not standalone_mode:
+            return super().main(args, prog_name, complete_var, standalone_mode, **extra)
+        argv = list(sys.argv[1:] if args is None else args)
+        watch = usage.StdoutWatch()
+        try:
+            code = super().main(argv, prog_name, complete_var, standalone_mode=False, **extra)
+        except typer.TyperException as err:         # click's usage errors: a bad option value, ...
+            line = usage.usage_line(err, argv, self)
+            if line is not None:
+                typer.echo(line, err=True)
+            code = EXIT_BAD_INPUT if isinstance(err, typer.BadParameter) or hasattr(err, "ctx") else err.exit_code
+        except typer.Abort:
+            typer.echo("aborted", err=True)
+            code = EXIT_FAILED_RUNS
+        except SystemExit as err:       # rich's and typer's end for a closed stdout: exit 1
+            code = usage.quiet_closed_pipes() if err.code == 1 and watch.pipe_closed() else err.code
+        sys.exit(code if isinstance(code, int) else EXIT_OK)
+
     def invoke(self, ctx):
         try:
             return super().invoke(ctx)
@@ -76,6 +98,8 @@ class _Commands(TyperGroup):
         except KeyboardInterrupt:
             typer.echo("interrupted", err=True)
             raise typer.Exit(EXIT_TERMINATED if _TERMINATED else EXIT_INTERRUPTED) from None
+        except BrokenPipeError:      # stdout's (or stderr's) reader is gone (`| head`): end quietly
+            raise typer.Exit(usage.quiet_closed_pipes()) from None
         except CorruptFileError as err:
             typer.echo(f"error: {err}", err=True)
             raise typer.Exit(EXIT_ENVIRONMENT) from None
@@ -123,6 +147,22 @@ def _os_error(err: OSError) -> str:
 
 app = typer.Typer(cls=_Commands, no_args_is_help=True, add_completion=False, pretty_exceptions_enable=False,
                   help="Batch design-of-experiments runs of the VDOP model (Celebi 2013).")
+
+
+def _version(value: bool) -> None:
+    if value:
+        try:
+            version = metadata.version("vdop-doe")
+        except metadata.PackageNotFoundError:       # the sources, not installed
+            version = "unknown (not installed: pip install -e .)"
+        typer.echo(f"vdop-doe {version}")
+        raise typer.Exit(EXIT_OK)
+
+
+@app.callback()
+def _main(version: Annotated[bool, typer.Option("--version", is_eager=True, callback=_version,
+                                                help="Print the package version and exit.")] = False) -> None:
+    """Batch design-of-experiments runs of the VDOP model (Celebi 2013)."""
 
 class Backend(str, Enum):
     loky = "loky"
@@ -196,6 +236,8 @@ def run(
     set_: SetOption = None,
     max_runs: MaxRuns = MAX_RUNS,
     max_samples: MaxSamples = MAX_SAMPLES,
+    strict: Annotated[bool, typer.Option("--strict", help="A run with warnings (outside the model's validity: "
+                                                         "runs.parquet's warnings column) counts as failed: exit 1.")] = False,
 ) -> None:
     """Run a study; finished runs are skipped, so an interrupted study resumes."""
     _TERMINATED.clear()
@@ -239,6 +281,7 @@ def run(
     except _cluster_errors() as err:
         typer.echo(f"error: {err}", err=True)
         raise typer.Exit(EXIT_ENVIRONMENT) from None
+    outcome.strict = strict
     for line in summary_lines(study.name, layout, outcome):
         typer.echo(line)
     _exit_for(outcome)
@@ -284,11 +327,26 @@ def show(
     all_columns: Annotated[bool, typer.Option("--all", help="Every column, in SI units.")] = False,
     all_runs: Annotated[bool, typer.Option("--all-runs", help="Also the runs no longer in the design "
                                                              "(kept in archive/), with a column in_design.")] = False,
+    head: Annotated[Optional[int], typer.Option("--head", min=0, help="Only the first N rows (after --status "
+                                                                      "and --sort).")] = None,
+    sort: Annotated[Optional[str], typer.Option("--sort", help="Sort by this column (-COL: descending), e.g. "
+                                                               "--sort=-max_gallery_pressure_bar.")] = None,
+    status: Annotated[Optional[str], typer.Option("--status", help="Only the runs of this status (ok, failed, "
+                                                                   "timeout, chattering, invalid), or warnings: "
+                                                                   "the runs with warnings.")] = None,
+    all_rows: Annotated[bool, typer.Option("--all-rows", help=f"Every row, even above {texts.SHOW_MAX_ROWS} "
+                                                              "(else a summary).")] = False,
 ) -> None:
-    """Print the metrics table of a study (pressures in bar unless --all)."""
+    """Print the metrics table of a study (pressures in bar unless --all); above 200 rows a
+    summary instead, unless --head, --status or --all-rows."""
     layout = _layout(folder)
     table = store.all_runs(layout) if all_runs else store.read_table(layout.runs_parquet)
-    typer.echo(texts.show_text(table, all_columns=all_columns, all_runs=all_runs))
+    try:
+        text = texts.show_text(table, all_columns=all_columns, all_runs=all_runs, head=head, sort=sort,
+                               status=status, all_rows=all_rows, folder=layout.root)
+    except texts.ShowError as err:
+        raise _fail(f"{layout.root}: {err}") from None
+    typer.echo(text)
 
 
 @app.command()
@@ -404,6 +462,9 @@ def analyze(
     width: Annotated[float, typer.Option("--width", help="CI width the convergence verdict asks for.")] = 0.1,
     drop_undefined: Annotated[bool, typer.Option("--drop-undefined", help="Given-sample designs: analyse a metric on the runs where it is defined.")] = False,
     no_timeseries: Annotated[bool, typer.Option("--no-timeseries", help="Skip the time-resolved indices (saltelli, morris).")] = False,
+    drop_failed: Annotated[bool, typer.Option("--drop-failed", help="Analyse the design without its failed runs: given samples lose those runs, saltelli each base sample's block, morris each trajectory that holds one.")] = False,
+    max_drop: Annotated[float, typer.Option("--max-drop", help="With --drop-failed: refuse when more than this share of the runs would be dropped.")] = 0.1,
+    out: Annotated[Optional[Path], typer.Option("--out", help="Write the sensitivity files into this folder instead of the study folder (which is then only read).")] = None,
 ) -> None:
     """Sensitivity indices of a finished study, the method chosen by its design; writes
     sensitivity.parquet (+ convergence.parquet, sensitivity_timeseries.parquet, sensitivity.rrd)."""
@@ -412,7 +473,8 @@ def analyze(
 
     options = AnalysisOptions(metrics=tuple(metric) if metric else None, resamples=resamples, conf_level=conf,
                               seed=seed, width=width, drop_undefined=drop_undefined,
-                              time_resolved=not no_timeseries)
+                              time_resolved=not no_timeseries, drop_failed=drop_failed, max_drop=max_drop,
+                              out=out)
     try:
         result = analyze_study(folder, options)
     except AnalysisError as err:
@@ -425,13 +487,14 @@ def report(
     folder: StudyFolder,
     open_: Annotated[bool, typer.Option("--open", help="Open the page in a web browser afterwards.")] = False,
     no_analyze: Annotated[bool, typer.Option("--no-analyze", help="Do not run the sensitivity analysis when it is missing.")] = False,
+    out: Annotated[Optional[Path], typer.Option("--out", help="Write report.html (and an analysis it runs) into this folder instead of the study folder (which is then only read).")] = None,
 ) -> None:
     """One self-contained HTML page of a study (report.html in its folder): traces against speed or
     time, sensitivity, the design-space map, the base pump's steady curves and the runs table."""
     from .report import build_report
 
     try:
-        path = build_report(folder, analyze=not no_analyze)
+        path = build_report(folder, analyze=not no_analyze, out=out)
     except (FileNotFoundError, PathError) as err:
         raise _fail(str(err)) from None
     typer.echo(f"report: {path}")
