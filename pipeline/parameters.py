@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping
@@ -146,6 +147,11 @@ def format_value(value: Any) -> str:
         return "null"
     if isinstance(value, bool):
         return "true" if value else "false"
+    if isinstance(value, float) and not math.isfinite(value):
+        return str(value)
+    if isinstance(value, (int, float)) and abs(value) >= 1e5 or isinstance(value, float) and 0 < abs(value) < 1e-4:
+        mantissa, exponent = f"{value:.11e}".split("e")       # 4.566e8, 1e9, 7.95e-6: as the files write them
+        return f"{mantissa.rstrip('0').rstrip('.')}e{int(exponent)}"
     if isinstance(value, float):
         return f"{value:.12g}"
     if isinstance(value, (list, tuple)):
@@ -157,9 +163,9 @@ def _range_text(meta: Mapping[str, Any]) -> str:
     """The allowed values of a numeric field from its range metadata (model.params._num), unitless."""
     parts = []
     if meta.get("lo") is not None:
-        parts.append(f"{'>' if meta.get('lo_open') else '>='} {meta['lo']:g}")
+        parts.append(f"{'>' if meta.get('lo_open') else '>='} {format_value(float(meta['lo']))}")
     if meta.get("hi") is not None:
-        parts.append(f"{'<' if meta.get('hi_open') else '<='} {meta['hi']:g}")
+        parts.append(f"{'<' if meta.get('hi_open') else '<='} {format_value(float(meta['hi']))}")
     text = ("an integer " if meta.get("integer") else "") + " and ".join(parts)
     text = text.strip() or "a number"
     return text + (", or null" if meta.get("optional") else "")

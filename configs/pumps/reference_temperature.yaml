@@ -20,7 +20,7 @@ circuit:
   gallery_coefficients: [-3.04e4, 4.566e8]     # P_g = c0 + c1*Q [Pa], Q [m3/s], clamped >= 0
   ofca_coefficients: [0.0, 3.6e7, 8.1e10]      # dP = c0 + c1*Q + c2*Q^2 [Pa]
   control_flow_to_engine: true  # true | false
-  reference_temperature_c: 110.0               # the laws above hold at 110 C; they follow mu(T), rho(T)
+  reference_temperature_c: 110.0  # [degC] the laws above hold at 110 C; they follow mu(T), rho(T)
 spool:                          # damping null -> eq 2.14
   diameter: 0.012               # [m]
   mass: 0.010                   # [kg]
