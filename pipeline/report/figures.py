@@ -2,7 +2,10 @@
 
 Every figure is returned as a :class:`Figure`: a PNG embedded as base64 and the sha256 of the
 numbers it drew (``data_sha256``), so a test can tell that a figure follows the stored data.
-Units are converted here, at the edge: bar, L/min, rpm, pu.
+Units are converted here, at the edge: bar, L/min, rpm, pu; a factor's axis carries its SI unit
+(:func:`factor_label`) and is logarithmic where its values span a decade or more (:func:`log_axis`).
+A panel with nothing to draw (a metric no run has, e.g. a steady study's ``energy_saved_j``) is
+left out, and the caption says so.
 """
 from __future__ import annotations
 
@@ -10,15 +13,19 @@ import base64
 import hashlib
 import io
 import math
+import re
 from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
 
+from model.params import unit_of
+
 from ..recording import display_unit, nan_percentiles
 
 __all__ = ["Figure", "overlay", "bands", "index_bars", "index_heatmap", "convergence", "time_resolved",
-           "scatter_matrix", "steady_curves", "PANELS"]
+           "scatter_matrix", "design_space", "steady_curves", "PANELS", "factor_label", "log_axis",
+           "with_data", "LOG_RATIO"]
 
 # (column, axis label, display scale): the thesis' Figs 3.2-3.5 and 3.11-3.14 quantities
 PANELS = (("gallery_pressure_pa", "gallery pressure [bar]", 1e-5),
@@ -31,6 +38,9 @@ STATUS_COLOURS = {"regulating": "#1f77b4", "not regulating": "#ff7f0e", "oscilla
                   "failed": "#000000"}
 WIDTH_IN = 11.0
 MAP_MAX_POINTS = 3000
+# a factor whose largest value is at least this many times its smallest (all > 0) is drawn on a
+# log axis: on a linear one its lower decade is squeezed into the first tenth of the panel
+LOG_RATIO = 10.0
 
 
 @dataclass(frozen=True)
@@ -76,48 +86,110 @@ def _colours(n: int):
     return [cmap(i / (n - 1) if n > 1 else 0.5) for i in range(n)]
 
 
+def _unit_text(unit: str) -> str:
+    """'m2/s' -> 'm²/s', 'degC' -> '°C' (the pump file's plain unit spellings, as printed)."""
+    if unit == "degC":
+        return "°C"
+    return re.sub(r"(?<=[A-Za-z])[23]", lambda m: "²" if m.group() == "2" else "³", unit)
+
+
+def factor_label(key: str) -> str:
+    """The axis label of a factor: its dotted key and its SI unit, ``spool.spring_rate [N/m]``
+    (``[-]`` dimensionless; the bare key where :func:`model.params.unit_of` does not know it)."""
+    unit = unit_of(key)
+    if unit is None:
+        return key
+    return f"{key} [{_unit_text(unit) or '-'}]"
+
+
+def log_axis(values) -> bool:
+    """Whether a factor's values are drawn on a log axis: all finite ones > 0 and spanning
+    :data:`LOG_RATIO` (10x) or more."""
+    v = np.asarray(values, dtype=np.float64)
+    v = v[np.isfinite(v)]
+    return bool(v.size and v.min() > 0.0 and v.max() >= LOG_RATIO * v.min())
+
+
+def with_data(runs: pd.DataFrame, metrics: list[str]) -> list[str]:
+    """The metrics of ``metrics`` that some run has a finite value of (the others' panels would be
+    empty: a steady study has no ``energy_saved_j``)."""
+    out = []
+    for m in metrics:
+        if m in runs and np.isfinite(pd.to_numeric(runs[m], errors="coerce").to_numpy(dtype=np.float64, na_value=np.nan)).any():
+            out.append(m)
+    return out
+
+
 # ------------------------------------------------------------------------- traces
+
+
+def _columns(panel: str) -> list[str]:
+    return [c for c, _ in FLOWS] if panel == "flows" else [panel]
+
+
+def _finite(values) -> bool:
+    return bool(np.isfinite(np.asarray(values, dtype=np.float64)).any())
+
+
+def _panel_axes(panels: list):
+    """A 2-column grid of one axes per panel (one column for a single panel), the spare cell hidden."""
+    n = max(len(panels), 1)
+    cols = 2 if n > 1 else 1
+    fig, axes = _figure(math.ceil(n / cols), cols)
+    for ax in list(axes.flat)[len(panels):]:
+        ax.set_visible(False)
+    return fig, list(axes.flat)[: len(panels)]
+
+
+def _left_out_note(left_out: list) -> str:
+    return f" Left out (no run has a value): {', '.join(label for _, label, _ in left_out)}." if left_out else ""
 
 
 def overlay(fig_id: str, title: str, traces: list[tuple[str, pd.DataFrame]], x: str, caption: str) -> Figure:
     """Gallery pressure, eccentricity, valve opening and flows of a few runs against ``x``, one
-    colour per run (levels in order), legend by run label."""
-    fig, axes = _figure(2, 2)
+    colour per run (levels in order), legend by run label; a panel none of the runs has a value
+    of is left out."""
+    panels = [p for p in PANELS if any(c in frame and _finite(frame[c]) for _, frame in traces for c in _columns(p[0]))]
+    fig, axes = _panel_axes(panels)
     data = []
     colours = _colours(len(traces))
     for (label, frame), colour in zip(traces, colours):
         xv = frame[x].to_numpy()
         data.append(xv)
-        for ax, (column, _, scale) in zip(axes.flat, PANELS):
+        for ax, (column, _, scale) in zip(axes, panels):
             if column == "flows":
                 for (col, _), style in zip(FLOWS, ("-", "--", ":")):
                     if col in frame:
                         ax.plot(xv, frame[col] * scale, style, color=colour, lw=1.2)
                         data.append(frame[col].to_numpy())
-            else:
+            elif column in frame:
                 ax.plot(xv, frame[column] * scale, color=colour, lw=1.4, label=label)
                 data.append(frame[column].to_numpy())
-    for ax, (_, ylabel, _) in zip(axes.flat, PANELS):
+    for ax, (_, ylabel, _) in zip(axes, panels):
         ax.set_xlabel(X_LABELS[x])
         ax.set_ylabel(ylabel)
         ax.grid(alpha=0.3)
-    if len(traces) <= 12:
-        axes[0, 0].legend(fontsize=8, loc="best")
-    for (_, name), style in zip(FLOWS, ("-", "--", ":")):   # the flows panel: line style = which flow
-        axes[1, 1].plot([], [], style, color="0.3", label=name)
-    axes[1, 1].legend(fontsize=7, loc="best")
+    lines = [ax for ax, p in zip(axes, panels) if p[0] != "flows"]
+    if len(traces) <= 12 and lines:
+        lines[0].legend(fontsize=8, loc="best")
+    for ax, p in zip(axes, panels):
+        if p[0] == "flows":         # the flows panel: line style = which flow
+            for (_, name), style in zip(FLOWS, ("-", "--", ":")):
+                ax.plot([], [], style, color="0.3", label=name)
+            ax.legend(fontsize=7, loc="best")
     fig.suptitle(title)
-    return _finish(fig, fig_id, title, caption, data)
+    return _finish(fig, fig_id, title, caption + _left_out_note([p for p in PANELS if p not in panels]), data)
 
 
 def bands(fig_id: str, title: str, x: np.ndarray, mats: dict[str, np.ndarray], base: pd.DataFrame | None,
           xname: str, caption: str) -> Figure:
-    """Median and 5-95 % band of each signal over all runs (no spaghetti), plus the base run."""
-    fig, axes = _figure(2, 2)
+    """Median and 5-95 % band of each signal over all runs (no spaghetti), plus the base run; a
+    panel none of the runs has a value of is left out."""
+    panels = [p for p in PANELS if any(c in mats and _finite(mats[c]) for c in _columns(p[0]))]
+    fig, axes = _panel_axes(panels)
     data = [x]
-    for ax, (column, ylabel, scale) in zip(axes.flat, PANELS):
-        columns = [c for c, _ in FLOWS] if column == "flows" else [column]
-        for col, colour in zip(columns, ("#1f77b4", "#2ca02c", "#9467bd")):
+    for ax, (column, ylabel, scale) in zip(axes, panels):
+        for col, colour in zip(_columns(column), ("#1f77b4", "#2ca02c", "#9467bd")):
             if col not in mats:
                 continue
             with np.errstate(all="ignore"):
@@ -136,7 +208,7 @@ def bands(fig_id: str, title: str, x: np.ndarray, mats: dict[str, np.ndarray], b
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7, loc="best")
     fig.suptitle(title)
-    return _finish(fig, fig_id, title, caption, data)
+    return _finish(fig, fig_id, title, caption + _left_out_note([p for p in PANELS if p not in panels]), data)
 
 
 # -------------------------------------------------------------------- sensitivity
@@ -181,6 +253,11 @@ def index_heatmap(fig_id: str, table: pd.DataFrame, index: str, caption: str) ->
     """Metrics x factors map of one index (for many factors and metrics at a glance)."""
     block = table[(table["index"] == index) & table["factor_2"].isna()]
     grid = block.pivot_table(index="metric", columns="factor", values="value", aggfunc="first", sort=False)
+    # a metric (row) or factor (column) with no index at all is left out: a blank band reads as 0
+    empty = [str(m) for m, v in block.groupby("metric", sort=False)["value"] if not v.notna().any()]
+    grid = grid.dropna(axis=0, how="all").dropna(axis=1, how="all")
+    if empty:
+        caption += f" Left out (no index): {', '.join(empty)}."
     fig, axes = _figure(1, 1, max(2.5, 0.35 * len(grid) + 1.5))
     ax = axes[0, 0]
     values = grid.to_numpy(dtype=float)
@@ -242,17 +319,33 @@ def time_resolved(fig_id: str, table: pd.DataFrame, index: str, x: np.ndarray | 
 
 
 def scatter_matrix(fig_id: str, runs: pd.DataFrame, factors: list[str], metrics: list[str], caption: str) -> Figure:
+    """The design-space map (:func:`design_space`) as a report figure."""
+    fig, caption, data = design_space(runs, factors, metrics, caption)
+    return _finish(fig, fig_id, "Where in the design space the pump works", caption, data)
+
+
+def design_space(runs: pd.DataFrame, factors: list[str], metrics: list[str], caption: str = ""):
     """Each metric against each factor, runs coloured by what the pump did: regulating, not
     regulating (no regulated pressure), oscillating (a steady study's run: unstable at some speed),
-    failed (drawn on the lower edge: no metrics)."""
-    fig, axes = _figure(len(metrics), len(factors), 2.0)
+    failed (drawn on the lower edge: no metrics).  Returns the matplotlib figure, the caption
+    (with the runs' counts and what was left out) and the numbers drawn.
+
+    A metric no run has a value of gets no row (:func:`with_data`); each factor's axis is labelled
+    with its unit and logarithmic where it spans a decade (:func:`log_axis`); the legend sits above
+    the panels, outside every axes, so it hides no point."""
+    left_out = [m for m in metrics if m not in with_data(runs, metrics)]
+    metrics = [m for m in metrics if m not in left_out]
+    if left_out:
+        caption += (f" Left out (no run has a value): {', '.join(left_out)}.")
+    fig, axes = _figure(max(len(metrics), 1), len(factors), 2.0)
     oscillating = runs.get("oscillating", pd.Series(False, index=runs.index)).fillna(False).astype(bool)
     if "stable" in runs:            # steady studies: the linearised loop is unstable, so it oscillates
         oscillating = oscillating | ~runs["stable"].fillna(True).astype(bool)
+    regulated = runs["regulated_pressure_pa"] if "regulated_pressure_pa" in runs else pd.Series(np.nan, index=runs.index)
     state = np.where(runs["status"] != "ok", "failed",
                      np.where(oscillating,
                               "oscillating",
-                              np.where(runs["regulated_pressure_pa"].isna(), "not regulating", "regulating")))
+                              np.where(regulated.isna(), "not regulating", "regulating")))
     # beyond MAP_MAX_POINTS regulating runs, every k-th of them is drawn (all the others always)
     drawn = np.ones(len(runs), dtype=bool)
     regulating = np.flatnonzero(state == "regulating")
@@ -261,6 +354,7 @@ def scatter_matrix(fig_id: str, runs: pd.DataFrame, factors: list[str], metrics:
         drawn[regulating[:: math.ceil(len(regulating) / MAP_MAX_POINTS)]] = True
         caption += f" {int(drawn[regulating].sum())} of the {len(regulating)} regulating runs are drawn."
     data = []
+    logs = {f: log_axis(runs[f].to_numpy(dtype=float)) for f in factors}
     for i, metric in enumerate(metrics):
         _, unit, scale = display_unit(metric)
         y = runs[metric].astype("float64").to_numpy() * scale
@@ -280,24 +374,26 @@ def scatter_matrix(fig_id: str, runs: pd.DataFrame, factors: list[str], metrics:
                 ax.scatter(xv[rows], yy, s=8 if name != "failed" else 18, color=colour,
                            marker="x" if name == "failed" else "o", label=f"{name} ({int((state == name).sum())})",
                            alpha=0.8, linewidths=1)
+            if logs[factor]:
+                ax.set_xscale("log")
             if i == len(metrics) - 1:
-                ax.set_xlabel(factor, fontsize=7)
+                ax.set_xlabel(factor_label(factor), fontsize=7)
             if j == 0:
                 ax.set_ylabel(_metric_label(metric), fontsize=7)
             ax.tick_params(labelsize=6)
             ax.grid(alpha=0.3)
-    handles, labels = axes[0, 0].get_legend_handles_labels()
+    handles, labels = [], []
     for ax in axes.flat:
-        h, lab = ax.get_legend_handles_labels()
-        for hh, ll in zip(h, lab):
+        for hh, ll in zip(*ax.get_legend_handles_labels()):
             if ll not in labels:
                 handles.append(hh)
                 labels.append(ll)
-    fig.legend(handles, labels, loc="upper center", ncol=4, fontsize=8)
+    if handles:     # "outside": constrained layout keeps a band above the panels for it
+        fig.legend(handles, labels, loc="outside upper center", ncol=4, fontsize=8)
     codes = {name: k for k, name in enumerate(STATUS_COLOURS)}
     data.append(np.array([codes[s] for s in state], dtype=float))
     counts = ", ".join(f"{name} {int((state == name).sum())}" for name in STATUS_COLOURS)
-    return _finish(fig, fig_id, "Where in the design space the pump works", f"{caption} Runs: {counts}.", data)
+    return fig, f"{caption} Runs: {counts}.", data
 
 
 def steady_curves(fig_id: str, frame: pd.DataFrame, caption: str) -> Figure:

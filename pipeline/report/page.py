@@ -107,6 +107,7 @@ def _header(study: rdata.StudyData) -> str:
         "design": f"{s['design']['name']} ({options})" if options else s["design"]["name"],
         "factors": ", ".join(study.factors) or "none",
         "runs": f"{len(study.runs)}: " + ", ".join(f"{n} {k}" for k, n in counts.items()),
+        **({"warnings": _warnings_text(study.runs)} if "n_warnings" in study.runs else {}),
         "scenario": _scenario_text(s["scenario"]),
         "solver": _solver_text(s, m.get("solver_options_used")),
         "pump": f"{s.get('pump')}",
@@ -116,6 +117,36 @@ def _header(study: rdata.StudyData) -> str:
     }
     items = "".join(f"<dt>{html.escape(k)}</dt><dd>{html.escape(str(v))}</dd>" for k, v in rows.items())
     return (f'<section id="header"><h1>{html.escape(s["name"])}</h1><dl>{items}</dl></section>')
+
+
+def _warnings_text(runs: pd.DataFrame) -> str:
+    """'3 of 12 runs: speed_above_max 3, window_law_bound 1' (runs.parquet's n_warnings and warnings)."""
+    n = pd.to_numeric(runs["n_warnings"], errors="coerce").fillna(0)
+    warned = runs[n > 0]
+    if not len(warned):
+        return "none"
+    codes = pd.Series([c for text in warned.get("warnings", pd.Series(dtype="string")).fillna("")
+                       for c in str(text).split(",") if c]).value_counts()
+    return f"{len(warned)} of {len(runs)} runs" + (": " + ", ".join(f"{c} {k}" for c, k in codes.items())
+                                                   if len(codes) else "")
+
+
+def _dropped_text(indices: pd.DataFrame) -> str:
+    """'3 runs dropped (failed)' -- sensitivity.parquet's n_dropped, per metric where they differ;
+    "" when none was (or the table predates the column)."""
+    if "n_dropped" not in indices:
+        return ""
+    per = pd.to_numeric(indices["n_dropped"], errors="coerce").fillna(0).groupby(indices["metric"], sort=False).max()
+    per = per[per > 0].astype(int)
+    if per.empty:
+        return ""
+    if per.nunique() == 1 and len(per) == indices["metric"].nunique():     # the same runs for every metric
+        return _runs_dropped(int(per.iloc[0]))
+    return "; ".join(f"{metric}: {_runs_dropped(k)}" for metric, k in per.items())
+
+
+def _runs_dropped(k: int) -> str:
+    return f"{k} run{'s' if k != 1 else ''} dropped (failed)"
 
 
 def _solver_text(study: dict, used: dict | None) -> str:
@@ -155,7 +186,7 @@ def _traces(study: rdata.StudyData) -> list:
         for factor in study.factors:
             rows = pd.concat([base, runs[runs["varied"] == factor]]).sort_values(factor)
             traces = [(label, study.traces[rid]) for rid, label in zip(rows["run_id"], rows["label"])]
-            out.append(figs.overlay(f"fig-overlay-{factor}", f"{factor}", traces, x,
+            out.append(figs.overlay(f"fig-overlay-{factor}", figs.factor_label(factor), traces, x,
                                     f"{factor} at each level (the others at base) against {against}; one colour "
                                     "per level, low to high."))
         return out
@@ -195,11 +226,13 @@ def _sensitivity(study: rdata.StudyData, analyze: bool, notes: list[str]) -> lis
     drawn = indices[indices["index"].isin(BAR_INDICES[method]) & indices["value"].notna()]
     metrics = [m for m in rdata.KEY_METRICS if m in set(drawn["metric"])][:6]
     headline = HEADLINE_INDEX[method]
-    out: list = []
+    dropped = _dropped_text(indices)
+    out: list = [f'<p class="note">{html.escape(method)}: {html.escape(dropped)}</p>'] if dropped else []
     if metrics:
         out.append(figs.index_bars("fig-indices", indices, metrics, BAR_INDICES[method],
-                                   f"{method}: {', '.join(BAR_INDICES[method])} of each factor on the key metrics "
-                                   "with their bootstrap confidence intervals (none for level designs)."))
+                                   f"{method}{f' ({dropped})' if dropped else ''}: {', '.join(BAR_INDICES[method])} "
+                                   "of each factor on the key metrics with their bootstrap confidence intervals "
+                                   "(none for level designs)."))
     out.append(figs.index_heatmap("fig-heatmap", _normalised(indices, method), headline,
                                   f"{headline} of every analysed metric (rows) and factor (columns)"
                                   + (", mu* divided by the largest mu* of its metric" if method == "morris" else "")
@@ -243,6 +276,8 @@ def _map(study: rdata.StudyData) -> list:
     factors = study.factors[:8]
     if not factors or not metrics:
         return ["<p>No factors to map.</p>"]
+    if not figs.with_data(study.runs, metrics):
+        return ["<p>No run has a value of a key metric: nothing to map.</p>"]
     return [figs.scatter_matrix("fig-map", study.runs, factors, metrics,
                                 "Each key metric against each factor; blue regulating, orange not regulating "
                                 "(no regulated pressure), red oscillating (steady studies: unstable at some "
