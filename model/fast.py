@@ -90,7 +90,7 @@ __all__ = ["integrate_fast", "operating_points", "equilibria", "jacobian", "DEFA
 
 DEFAULT_OPTIONS = FAST_OPTIONS   # the tolerances used when no options are given (model.solver)
 
-_WALL_CHECK_STEPS = 128   # read the wall clock every this many steps (~1 us each: <0.1 % of a run)
+_WALL_CHECK_STEPS = 128   # read the wall clock only every this many steps: a clock read is dear next to a step
 _VELOCITY_RATE = 1e3      # [1/s] velocity tolerance >= position tolerance per millisecond
 _JAC_MAX_AGE_S = 0.5      # refresh the Jacobian (and the stability check) at least this often
 _KNOT_GROWTH = 2.0

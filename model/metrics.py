@@ -120,7 +120,7 @@ def volumetric_efficiency(t, pump_flow, leakage_flow) -> float:
 
 
 def _columns(frame: pd.DataFrame) -> dict[str, np.ndarray]:
-    """The frame's columns as arrays (views of a single-block frame; pandas indexing costs ~0.1 ms a call)."""
+    """The frame's columns as arrays (views of a single-block frame: pandas indexing is dear per call)."""
     values = frame.to_numpy()
     return {name: values[:, j] for j, name in enumerate(frame.columns)}
 

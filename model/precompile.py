@@ -2,9 +2,9 @@
 
 The compiled code (:mod:`model.fast`, :mod:`model.metrics`) is compiled on its first use and
 then loaded from numba's cache (``NUMBA_CACHE_DIR``, default ``__pycache__`` beside the
-sources).  After an install or an edit of the kernels that first use costs ~1.5-2.5 min of one
-core: ~50 s for the four-state solver with the operating points, ~20 s for each of the three
-other state layouts (spring chamber, gallery volume, both), and the static equilibria and the
+sources).  After an install or an edit of the kernels that first use costs minutes of one core
+(docs/performance.md): the four-state solver with the operating points, each of the three other
+state layouts (spring chamber, gallery volume, both), and the static equilibria and the
 stability Jacobian.  A study compiles only what its pump needs, in each of its workers at once;
 the test suite compiles all of them, one after the other.  This module compiles them in
 ``--jobs`` fresh processes side by side, each of them by a 50 ms run of the matching

@@ -240,7 +240,7 @@ def _skipna(reduce, values) -> float:
 def _steady_metrics(frame: pd.DataFrame, system: PumpSystem) -> dict:
     """KPIs of a characteristic curve (speeds in the order given; no dynamics, so no ripple)."""
     out = _metrics.nan_metrics()
-    col = _metrics._columns(frame)   # arrays: a pandas column costs ~20 us, a steady run reads ten
+    col = _metrics._columns(frame)   # arrays: a steady run reads ten columns, each dear through pandas
     n, pg = col["engine_speed_rpm"], col["gallery_pressure_pa"]
     reg = col["ring_position_m"] > 0
     opened = col["valve_opening_m"] > 0

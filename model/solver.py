@@ -28,7 +28,7 @@ STATUS_OK, STATUS_FAILED, STATUS_TIMEOUT, STATUS_CHATTER = Status.OK, Status.FAI
 
 
 def _solve_ivp():
-    """scipy's solve_ivp, imported on first use (~0.5 s that a fast-solver worker does not pay)."""
+    """scipy's solve_ivp, imported on first use (an import a fast-solver worker need not pay for)."""
     from scipy.integrate import solve_ivp
     return solve_ivp
 

@@ -92,7 +92,7 @@ def equilibria(system: PumpSystem, speeds_rpm) -> tuple[np.ndarray, np.ndarray]:
     """(x_s, x_r) [m] at the static equilibrium of each speed: :func:`equilibrium`, compiled.
 
     The same nested root finds on the compiled kernels (:func:`model.fast.equilibria`, a port of
-    scipy's brentq), so the positions are :func:`equilibrium`'s to the bit, ~30x faster; a speed
+    scipy's brentq), so the positions are :func:`equilibrium`'s to the bit, without Python's overhead; a speed
     whose root scipy would refuse (a NaN force, no convergence) goes through :func:`equilibrium`,
     which raises as it always has."""
     from .fast import equilibria as compiled   # numba; loaded on use, as operating_point

@@ -266,7 +266,7 @@ def output_frame(system: PumpSystem, time_s, engine_speed_rpm, states,
     for name in ("leakage_flow_m3s", "relief_flow_m3s", "volumetric_efficiency", "oil_viscosity_m2s",
                  "gallery_inflow_m3s"):
         cols[name] = getattr(op, name)
-    # one 2-D block: a frame of 20 separate columns costs ~2 ms a run to consolidate
+    # one 2-D block: a frame of 20 separate columns would be consolidated again by pandas, each run
     block = np.empty((len(states), len(cols)), order="F")   # column-major: each column contiguous
     for j, v in enumerate(cols.values()):
         block[:, j] = v

@@ -39,7 +39,7 @@ def batched(tasks: list[RunTask], jobs: int) -> list[tuple[RunTask, ...]]:
     if tasks[0].solver == "fast" or isinstance(tasks[0].scenario.profile, SteadySpeeds):
         size = max(1, min(MAX_BATCH, -(-len(tasks) // (4 * workers))))
     # each worker's first batch is one run, so that the first result is stored the moment a
-    # worker is warm (~16 ms of work, not the ~0.13 s of eight dyno-cycle runs)
+    # worker is warm (one run's work, not a whole batch's)
     sizes = [1] * workers
     out, i = [], 0
     while i < len(tasks):
@@ -150,13 +150,13 @@ def _warm_worker(pump: Any, solver: str, owner_pid: int | None = None, after_go:
     """What a worker loads before its first run: the imports, and the solver's compiled code.
 
     A 50 ms constant-speed run of the study's base pump, with a wall-time limit (the compiled
-    solver's clock callback is compiled on its first call, ~0.1 s); its result is thrown away,
+    solver's clock callback is compiled on its first call); its result is thrown away,
     and a failure here only means that the first real run pays the loading instead.  The worker
     watches the study's process from now on (:func:`watch_owner`).  ``after_go``: a forked
     worker waits for its pool's go signal first (:class:`Prestart`).  What the worker holds
     then -- the modules, the compiled code -- is frozen for Python's garbage collector
     (:func:`gc.freeze`): it is never garbage, and loky collects all generations after a
-    worker's first call (to measure its memory), ~0.07 s otherwise before the first run.
+    worker's first call (to measure its memory), which would otherwise delay the first run.
     """
     watch_owner(owner_pid)
     if after_go and _GO:
@@ -167,7 +167,7 @@ def _warm_worker(pump: Any, solver: str, owner_pid: int | None = None, after_go:
         pass
     if _GO:
         _GO[0].set()
-    gc.freeze()     # loky collects all generations after a worker's first call: not over the imports again (~0.07 s)
+    gc.freeze()     # loky collects all generations after a worker's first call: not over the imports again
     return os.getpid()
 
 
@@ -180,8 +180,8 @@ _FORK_UNSAFE_MODULES = ("rerun_bindings", "distributed")
 def fork_safe() -> bool:
     """Whether workers may be forked from this process, instead of started as fresh interpreters.
 
-    A forked worker inherits everything this process has imported (pandas, pyarrow: ~0.5 s of a
-    fresh worker's ~1.1 s start), but also every lock that another thread holds at that moment.
+    A forked worker inherits everything this process has imported (pandas, pyarrow: about half of
+    a fresh worker's start), but also every lock that another thread holds at that moment.
     So only on Linux, with this thread the only one running -- Python's and the operating
     system's, jemalloc's background thread apart -- which also means that no BLAS pool of more
     than one thread was started (:mod:`pipeline.threads`), and with no library loaded whose
@@ -270,14 +270,14 @@ class Prestart:
     """The study's worker pool, started and warmed up while this process still expands and plans
     the study; the run loop then uses the same workers (:func:`outcomes` with ``prestart``).
 
-    A worker needs ~1 s to start as a fresh interpreter (0.55 s importing pandas, pyarrow, numba
-    and the pipeline, ~0.5 s loading the compiled solver), about as long as the study's
-    expansion takes.  Where ``vdop-doe run`` started the zygote (:mod:`pipeline.zygote`), the
+    A worker takes a while to start as a fresh interpreter (importing pandas, pyarrow, numba and
+    the pipeline, then loading the compiled solver: docs/performance.md), about as long as the
+    study's expansion takes.  Where ``vdop-doe run`` started the zygote (:mod:`pipeline.zygote`), the
     workers are forked from it: it has loaded all that on another core while this process
     imported and expanded, so they are warm at once (the pool's first submit waits until the
     zygote is ready, so the warm-ups are submitted from a thread of their own).  Otherwise,
     forked from this process (:func:`fork_safe`), a worker has the imports already and only
-    loads numba and the solver (~0.85 s of CPU); such workers warm up staggered when they and
+    loads numba and the solver; such workers warm up staggered when they and
     this process are more than the cores: one core is left to this process's expansion, and
     the workers beyond the others wait until it is done or until a worker is warm (the go
     signal), so that the first worker is warm as soon as it can be instead of all of them late.

@@ -110,7 +110,7 @@ def is_batch_name(name: str) -> bool:
 
 
 # columns with min/max statistics in each row group: what a reader filters a dataset on (a run, a
-# time window); the signals' own (~0.4 ms of a 600 s run's ~2 ms write) nothing here reads
+# time window); the signals' own (a share of every write) nothing here reads
 STATISTICS = ("run_id", "time_s", "engine_speed_rpm")
 
 
@@ -297,7 +297,7 @@ def _columns(stored: Mapping[str, np.ndarray], rows: slice | np.ndarray, bases: 
 
 def _read_groups(path: Path, pf: pq.ParquetFile | None = None) -> tuple[int, list[dict[str, Any]], list[pa.Table]]:
     """(written_ns, records, one table per row group): the file read in one call and sliced at the
-    row groups' bounds (a read per row group costs ~1 ms of overhead each, for a few rows)."""
+    row groups' bounds (a read per row group pays a call's overhead each, for a few rows)."""
     pf = pq.ParquetFile(path) if pf is None else pf
     written, records = decode_records(pf.metadata)
     whole, starts = pf.read(), _row_group_starts(pf.metadata)

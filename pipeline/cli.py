@@ -120,8 +120,8 @@ class _Commands(TyperGroup):
 def _collect_from_now() -> None:
     """Python's garbage collector on again, for what is made from now on: ``vdop-doe run`` keeps
     it off while it imports and expands the study -- hundreds of thousands of objects that live
-    as long as the command, which each full pass would traverse again (~0.1 s before the first
-    run is handed out) -- and freezes those (:func:`gc.freeze`) when the runs start."""
+    as long as the command, which each full pass would traverse again before the first run is
+    handed out -- and freezes those (:func:`gc.freeze`) when the runs start."""
     if not gc.isenabled():
         gc.freeze()
         gc.enable()

@@ -144,7 +144,7 @@ def latin_hypercube(d: int, n: int, scramble: bool, seed: int) -> np.ndarray:
 
     The samples of ``scipy.stats.qmc.LatinHypercube(d, scramble=scramble, rng=seed).random(n)``
     (strength 1, no optimization; SciPy 1.17), drawn here with numpy alone: importing
-    ``scipy.stats`` takes ~0.7 s, most of a study's start.  The generator is SciPy's: PCG64 on the
+    ``scipy.stats`` is most of a study's start.  The generator is SciPy's: PCG64 on the
     first child of ``SeedSequence(seed)`` (the engine spawns one from the generator it is given).
     Each axis is a random permutation of the strata 1..n (one ``Generator.shuffle`` per axis, in
     axis order), less a uniform offset in the stratum (``scramble``) or its centre; the uniforms
@@ -164,7 +164,7 @@ def _qmc(engine_name: str, power_of_two: bool = False):
         d, n = len(factors), options["samples"]
         if engine_name == "latin_hypercube":
             return _scaled_cases(engine_name, latin_hypercube(d, n, options["scramble"], seed), factors)
-        from scipy.stats import qmc   # ~0.7 s: only for the designs that need it
+        from scipy.stats import qmc   # a slow import: only for the designs that need it
 
         if engine_name == "sobol":
             engine = qmc.Sobol(d, scramble=options["scramble"], rng=seed)
@@ -365,7 +365,7 @@ def _json(value: Any) -> str:
 def _numbers_json(values: Mapping[str, Any]) -> str | None:
     """``_json(_canonical(values))`` of a flat mapping -- a pump section -- under plain keys, of
     finite ints and floats (json writes a float as ``float.__repr__``), lists of them, strings,
-    booleans and None, written directly (1.5-2.3x faster on the shipped pump's sections); None for
+    booleans and None, written directly (json's general encoder is slower, and every run id pays it); None for
     anything else (the general path writes it, or refuses it)."""
     parts = []
     for key in sorted(values):

@@ -9,10 +9,10 @@ has the compressible spring chamber or the gallery volume has another compiled s
 workers still load on their warm-up (:func:`pipeline.backends._warm_worker`).
 
 Python's garbage collector is off during the preload (there is little garbage to find among the
-modules it loads, and each full pass over them costs ~0.05 s on the zygote's way to being
-ready), and what the preload made is then frozen (:func:`gc.freeze`): a worker forked from the
+modules it loads, and each full pass over them delays the zygote's way to being ready), and
+what the preload made is then frozen (:func:`gc.freeze`): a worker forked from the
 zygote never traverses it (loky collects all generations after a worker's first call, to
-measure its memory: ~0.07 s otherwise, between the worker's warm-up and its first run).
+measure its memory: otherwise between the worker's warm-up and its first run).
 
 Ctrl-C during the preload must not end the zygote with a traceback on the terminal: the command
 itself handles it.  So SIGINT is ignored here, and the workers forked from the zygote inherit
@@ -25,7 +25,7 @@ import os
 import signal
 
 signal.signal(signal.SIGINT, signal.SIG_IGN)
-gc.disable()   # the preload makes ~160 k lasting objects: Python's collector would traverse them ~3 times (~0.15 s)
+gc.disable()   # the preload makes many lasting objects: Python's collector would traverse them again and again
 
 # a representative 4-state pump (configs/pumps/reference.yaml's values): the warm-up loads the
 # compiled code of its layout; its numbers do not matter
@@ -44,7 +44,7 @@ def warm_up() -> bool:
 
         from . import backends, batches, worker  # noqa: F401 - a worker's modules
 
-        # never compiled here (~1 min after an install or a change of the kernels, which a study
+        # never compiled here (minutes after an install or a change of the kernels, which a study
         # of the reference solver, say, should not wait for): the workers then compile it
         if not indexed(fast._run, fast._points):
             return False

@@ -264,7 +264,7 @@ def write_study_overview(study: Study, layout: StudyLayout, cases: list[RunCase]
     key = overview_key(study.name, properties, options, thinned, steady, table, ok_ids,
                        [colour.get(r, 0.5) for r in ok_ids], records, layout)
     kept = _unchanged_overview(layout, key)
-    if kept is not None:            # checked before rerun-sdk is imported (~0.6 s)
+    if kept is not None:            # checked before rerun-sdk (a slow import) is imported
         return f"{layout.study_rrd.name} (up to date, not rewritten): {kept}"
 
     from . import recording
@@ -314,7 +314,7 @@ class OverviewOptions:
 
 # ----------------------------------------------------------------------------- study.rrd, up to date?
 # A plain ``vdop-doe run`` of a complete study rewrites study.rrd only when something it shows
-# has changed: on a 20 000-run study that is ~20 s of reading every run's series again.  The key
+# has changed: writing it means reading every run's series again (docs/performance.md).  The key
 # digests everything the recording is made of; ``.study.rrd.key`` beside it holds the key, the
 # size and modification time study.rrd had when it was written, and its note.  Any difference
 # (a run added or redone, a batch file rewritten, another option, a new version of this code, a

@@ -96,7 +96,7 @@ class Study:
 
     def cases(self) -> list[Case]:
         """Design rows in design order (duplicates kept, e.g. for SALib analysis); expanded once
-        per study (loading checks the size, the run expands again: ~0.5 s for 10 000 rows)."""
+        per study (loading checks the size, the run would expand again)."""
         memo = self.__dict__.get("_cases")
         if memo is None:
             memo = designs.expand(self.design, self.design_options, self.factors, self.seed)

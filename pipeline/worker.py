@@ -266,7 +266,7 @@ def watch_owner(owner: int | None) -> None:
 
 
 def _write_run_rrd(path: Path, task: RunTask, timeseries: pd.DataFrame, metrics: dict[str, Any]) -> Path:
-    from . import recording   # imported on use: a --no-rrd worker never loads rerun (~0.4 s)
+    from . import recording   # imported on use: a --no-rrd worker never loads rerun (a slow import)
 
     rc = task.run_case
     return recording.write_run_recording(path, run_id=rc.run_id, label=rc.case.label,

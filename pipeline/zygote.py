@@ -1,7 +1,7 @@
 """A warm process to fork the study's workers from, started before ``vdop-doe run`` imports anything.
 
 A worker's start is the longest part of the time to a study's first result: pandas, pyarrow,
-numba's first-use initialisation and the compiled solver are ~1 s of CPU, about as long as the
+numba's first-use initialisation and the compiled solver take about as long as the
 command's own imports and the study's expansion.  So ``vdop-doe run`` starts this zygote first
 (:func:`start`, from the top of :mod:`pipeline.cli`, before numpy or pandas are imported): a
 fresh interpreter, Python's *forkserver* (:mod:`multiprocessing.forkserver`), which imports

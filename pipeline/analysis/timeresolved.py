@@ -45,7 +45,7 @@ def analyze(inputs, method, opts, seed: int, result) -> None:
     from .study import SIGNALS
 
     layout = inputs.layout
-    index = store.read_index(layout)      # every batch file's records (~1 s on 20 000 runs): once
+    index = store.read_index(layout)      # every batch file's records, read once
     probe = store.stored_columns(layout, inputs.run_ids[0], index)
     signals = [s for s in SIGNALS if s in probe]
     time, by_run = load_signals(layout, inputs.run_ids, signals, store.records_of(index))

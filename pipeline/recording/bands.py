@@ -66,8 +66,7 @@ def band_entity(signal_entity: str, name: str) -> str:
 def nan_percentiles(matrix: np.ndarray, q, axis: int, overwrite_input: bool = False) -> np.ndarray:
     """``np.nanpercentile(matrix, q, axis=axis)`` of a 2-D matrix, the same numbers, shape (len(q), other axis).
 
-    nanpercentile works slice by slice in Python whenever the matrix holds a NaN anywhere (~0.6 ms
-    a slice of 20 000 values); numpy's vectorised percentile gives the same numbers on a slice
+    nanpercentile works slice by slice in Python whenever the matrix holds a NaN anywhere; numpy's vectorised percentile gives the same numbers on a slice
     without NaN (the same selection and interpolation), so only the slices that hold one go the
     slow way: a NaN in a run leaves it out there, all NaN gives NaN.  ``overwrite_input``: the
     matrix may be reordered along ``axis`` (as :func:`numpy.percentile` allows).

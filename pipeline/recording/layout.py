@@ -229,7 +229,7 @@ def recorded_columns() -> list[str]:
 def check_timeseries(timeseries: pd.DataFrame | Mapping[str, np.ndarray], run_id: str) -> None:
     """Raise ``ValueError`` naming the run and the missing columns if any are absent (a frame, or
     columns as arrays)."""
-    # a set: Index.__contains__ costs ~40 us a column
+    # a set: pandas' Index.__contains__ is dear for every column asked
     present = set(timeseries.columns) if isinstance(timeseries, pd.DataFrame) else set(timeseries)
     missing = [c for c in recorded_columns() if c not in present]
     if missing:

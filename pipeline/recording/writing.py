@@ -285,8 +285,8 @@ def write_rrd_atomically(
 
 
 # rerun-sdk 0.41 `RecordingStream.save(path, default_blueprint=...)` builds the blueprint in a
-# hidden in-memory stream that it never disconnects: ~0.7 MB stays allocated per saved file
-# (measured: 300 files -> +230 MB RSS, orphan cleanup does not free it). We build that stream
+# hidden in-memory stream that it never disconnects: memory grows with every saved file (orphan
+# cleanup does not free it). We build that stream
 # ourselves, with the same SDK calls, so we can disconnect it. Falls back to the public call if
 # those internals move.
 _OWN_BLUEPRINT_STREAM = all(

@@ -73,7 +73,7 @@ def load(folder: str | Path) -> StudyData:
     data = StudyData(folder, layout, manifest, runs, factors, study["design"]["name"],
                      str(study["scenario"]["profile"].get("kind", "")))
     ids = list(data.ok_runs["run_id"])
-    index = store.read_index(layout)    # every batch file's footer and records (~1 s on 20 000 runs): once
+    index = store.read_index(layout)    # every batch file's footer and records, read once
     if data.large:
         data.band_x, data.bands = _band_matrix(layout, ids, index)
     else:
