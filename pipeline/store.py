@@ -2,14 +2,14 @@
 
 ``results/<study>/``::
 
-    runs.parquet          one row per run of the current design, rebuilt from records/
+    runs.parquet          one row per run of the current design, rebuilt from the batch files' records
     design.parquet        the full design matrix in design order (duplicates kept; SALib order)
     manifest.json         resolved study, file hashes, versions, git commit, seed, timings
     timeseries/batch-*.parquet    the runs' time series and records, many runs a file, one row
                           group a run (:mod:`pipeline.batches`): the source of truth for resume;
                           ``run_id`` column, units and precision in field metadata
     recordings/<run_id>.rrd       optional per-run Rerun recordings; study.rrd the overview
-    records/, timeseries/<run_id>.parquet   per-run files of vdop-doe before model 1.3.0 (listed,
+    records/, timeseries/<run_id>.parquet   per-run files of vdop-doe before batch files (listed,
                           archived, verified and cleaned; never resumed: their run ids differ)
     archive/{records,timeseries,recordings}/   runs no longer in the design (moved, never deleted;
                           moved back when they recur); archive/manifests/ earlier variants' manifests
