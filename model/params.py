@@ -652,7 +652,25 @@ def yaml_problem(err: yaml.YAMLError) -> str:
 
 
 def load_pump(path: str | Path) -> Pump:
-    """Load and validate a pump parameter file; raises :class:`ParameterError` naming the file."""
+    """Load and validate a pump parameter file.
+
+    Parameters
+    ----------
+    path : str or Path
+        A pump file (YAML; ``configs/pumps/reference.yaml``), one section per component, every
+        value in SI (docs/parameters.md lists each key with its unit and allowed range).
+
+    Returns
+    -------
+    Pump
+        The frozen, checked parameter set.
+
+    Raises
+    ------
+    ParameterError
+        One line naming the file, the dotted key, the value and what is allowed: malformed YAML,
+        an unknown or missing key, a value out of its range.
+    """
     path = Path(path)
     try:
         data = load_yaml(path)

@@ -50,11 +50,25 @@ def options_for(solver: str, given: Mapping[str, Any] | None = None) -> SolverOp
 
 @dataclass(frozen=True)
 class Scenario:
-    """A speed profile (or steady speeds), the output grid rate [Hz] and optionally the oil temperature.
+    """What a run is driven by: a speed profile (or steady speeds), the output rate, the oil temperature.
 
-    ``oil_temperature_c``: a constant oil temperature [degC] for the run, in place of the pump's
-    ``oil.temperature_c``; a profile with temperatures (a table's ``oil_temperature_c`` column)
-    makes it vary in time instead.  Either needs a pump whose oil is given by temperature.
+    Parameters
+    ----------
+    profile : SpeedProfile or SteadySpeeds
+        Engine speed [rpm] against time [s] (:func:`model.profiles.ramp`, ``steps``, ``table``,
+        ``load_table``), or the speeds [rpm] solved as static equilibria (:func:`model.profiles.steady`).
+    output_rate_hz : float, default 10.0
+        Output samples per second of the time series [Hz], > 0 (ignored by steady speeds).
+    oil_temperature_c : float or None, default None
+        A constant oil temperature [degC] for the run, in place of the pump's
+        ``oil.temperature_c``; a profile with temperatures (a table's ``oil_temperature_c``
+        column) makes it vary in time instead.  Either needs a pump whose oil is given by
+        temperature.
+
+    Raises
+    ------
+    ValueError
+        ``output_rate_hz`` <= 0, or a constant temperature with a profile that has temperatures.
     """
 
     profile: SpeedProfile | SteadySpeeds
@@ -135,7 +149,43 @@ def _free_at_start(trajectory: Trajectory, body: int) -> bool:
 def simulate(pump: Pump, scenario: Scenario, *, solver: str = "reference", options: SolverOptions | None = None,
              wall_time_limit_s: float | None = None, measured: pd.DataFrame | None = None,
              system: PumpSystem | None = None) -> SimulationResult:
-    """Simulate one pump on one scenario; numerical failure is a result, not an exception."""
+    """Simulate one pump on one scenario; numerical failure is a result, not an exception.
+
+    Parameters
+    ----------
+    pump : Pump
+        The parameter set (:func:`model.params.load_pump`, :func:`~model.params.with_overrides`), SI.
+    scenario : Scenario
+        Speed profile or steady speeds, output rate [Hz], optional oil temperature [degC].
+    solver : {"reference", "fast"}, default "reference"
+        ``reference``: scipy's solve_ivp (Radau); ``fast``: the numba-compiled Radau IIA(5).
+        Steady speeds are solved as static equilibria by either.
+    options : SolverOptions or None
+        Tolerances (``rtol``; ``atol_pu`` per unit of each body's stroke), ``max_step_s`` [s],
+        event limits; None: the chosen solver's own defaults (:func:`options_for`).
+    wall_time_limit_s : float or None
+        Wall-time limit of the run [s]; past it the result has status ``timeout``.
+    measured : pandas.DataFrame or None
+        A measured trace, ``time_s`` [s] and ``gallery_pressure_pa`` [Pa]: the metrics
+        ``rmse_pa`` and ``max_error_pa`` [Pa] compare the gallery pressure with it.
+    system : PumpSystem or None
+        A :class:`model.system.PumpSystem` of this pump to reuse (its displacement table);
+        None builds one.
+
+    Returns
+    -------
+    SimulationResult
+        ``success``, ``status`` ("ok", "failed", "timeout", "chattering"), ``message``,
+        ``timeseries`` (one row per output time, the columns of :data:`OUTPUT_UNITS`, SI and pu:
+        docs/outputs.md), ``metrics`` (docs/outputs.md, "Metrics"), the solver's ``steps`` and
+        ``nfev``, ``wall_time_s`` [s], the stop ``events`` and the ``warnings`` codes
+        (:data:`WARNINGS`: outside the model's validity, the run kept).
+
+    Raises
+    ------
+    ValueError
+        An unknown solver, or a scenario with oil temperatures for a pump of fixed oil properties.
+    """
     wall0 = time.perf_counter()
     pump = scenario.pump_for(pump)
     varies = scenario.temperature_varies

@@ -374,10 +374,30 @@ def load_timeseries(folder: str | Path, run_ids: Iterable[str] | None = None,
                     columns: list[str] | None = None) -> pd.DataFrame:
     """The time series of a study's runs as one long table, per-unit columns included.
 
-    ``folder``: a study's results folder; ``run_ids``: those runs (default: every run of
-    runs.parquet with a series, in its order); ``columns``: those signals (stored or per-unit).
-    The first column is ``run_id``.  Stored signals are float32 rounded to
-    :data:`pipeline.batches.SIGNIFICANT_BITS` bits, returned as float64.
+    Parameters
+    ----------
+    folder : str or Path
+        A study's results folder (``results/<name>``).
+    run_ids : iterable of str, optional
+        Those runs, in that order (default: every run of runs.parquet with a stored series, in
+        its order).
+    columns : list of str, optional
+        Those signals, stored or per-unit (default: every column of
+        :data:`model.system.OUTPUT_UNITS`).
+
+    Returns
+    -------
+    pandas.DataFrame
+        Long format: ``run_id`` first, then one float64 column per signal, SI (``time_s`` [s],
+        ``gallery_pressure_pa`` [Pa], ...) or per unit (``*_pu``: over the run's pump's bases);
+        units and definitions in docs/outputs.md.  Stored signals are float32 rounded to
+        :data:`pipeline.batches.SIGNIFICANT_BITS` significant bits (a relative error <= 2^-17),
+        returned as float64; ``time_s`` and ``engine_speed_rpm`` are exact.
+
+    Raises
+    ------
+    KeyError
+        A run given in ``run_ids`` has no stored time series.
     """
     layout = StudyLayout(Path(folder).resolve())
     index = read_index(layout)

@@ -228,7 +228,34 @@ METHODS: dict[str, Method] = {
 
 
 def analyze_study(folder: str | Path, options: AnalysisOptions | None = None) -> Analysis:
-    """Analyse the finished study in ``folder`` and write its sensitivity files (see module doc)."""
+    """Analyse the finished study in ``folder`` and write its sensitivity files (see module doc).
+
+    Parameters
+    ----------
+    folder : str or Path
+        A study's results folder with its runs finished (``results/<name>``).
+    options : AnalysisOptions, optional
+        The metrics (default: every metric some run defines), bootstrap ``resamples`` and
+        ``conf_level``, ``seed`` (default: the study's), the CI ``width`` the convergence verdict
+        asks for, ``drop_undefined``, ``drop_failed`` and ``max_drop`` (the largest share of runs
+        it may drop), ``time_resolved``, ``out`` (the folder the files go to; default
+        ``folder``); ``AnalysisOptions()`` when None.
+
+    Returns
+    -------
+    Analysis
+        The design, the method it chose (sobol, morris, prcc, one_at_a_time, anova), the run
+        count, the indices (the rows of sensitivity.parquet: docs/outputs.md; dimensionless,
+        or in the metric's SI unit for Morris' mu, mu_star, sigma and the one-at-a-time delta),
+        the metrics not analysable and why, notes, the convergence table and verdict of sampled
+        designs, the files written and what ``drop_failed`` dropped.
+
+    Raises
+    ------
+    AnalysisError
+        One line naming the folder: an option out of range, a design without a method, runs
+        missing or failed (more than ``max_drop`` of them with ``drop_failed``), an unknown metric.
+    """
     folder = Path(folder)
     opts = options or AnalysisOptions()
     if opts.resamples < 2:
