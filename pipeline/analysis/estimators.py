@@ -38,6 +38,10 @@ class Indices:
 
     value: np.ndarray
     conf: np.ndarray
+    # PRCC's bootstrap: resamples drawn again for having too few distinct runs, and those left out
+    # (still degenerate after the redraws; the interval comes from the others)
+    redrawn: int = 0
+    left_out: int = 0
 
 
 def z_value(conf_level: float) -> float:
@@ -277,8 +281,12 @@ def _prcc_of_ranks(rx: np.ndarray, ry: np.ndarray) -> np.ndarray:
     for j in range(k):
         o = [i for i in range(k) if i != j]
         # least squares of (rank x_j, rank y) on the other factors' ranks, by the normal equations
-        coef = np.linalg.solve(gram[np.ix_(o, o)], np.column_stack([gram[o, j], cross[o]])) if o else \
-            np.zeros((0, 1 + ry.shape[1]))
+        try:
+            coef = np.linalg.solve(gram[np.ix_(o, o)], np.column_stack([gram[o, j], cross[o]])) if o else \
+                np.zeros((0, 1 + ry.shape[1]))
+        except np.linalg.LinAlgError:     # the other factors' ranks are collinear here: undefined
+            out[j] = np.nan
+            continue
         res = np.column_stack([rx[:, j], ry]) - rx[:, o] @ coef
         rxj, rys = res[:, 0], res[:, 1:]
         with np.errstate(invalid="ignore", divide="ignore"):
@@ -300,13 +308,75 @@ def prcc(x, y, *, resamples: int = 1000, conf_level: float = 0.95, seed: int = 0
     if n < k + 3:
         raise ValueError(f"PRCC of {k} factors needs at least {k + 3} runs, got {n}")
     value = _prcc_once(x, y)
-    draws = np.random.default_rng(seed).integers(n, size=(resamples, n))
+    rng = np.random.default_rng(seed)
+    draws = rng.integers(n, size=(resamples, n))
     rank_x, rank_y = ResampleRanks(x), ResampleRanks(y)
-    boot = np.stack([_prcc_of_ranks(rank_x(d), rank_y(d)) for d in draws])
+    ranks, redrawn, left_out = _usable_resamples(draws, x, rank_x, rng)
+    boot = np.full((resamples, k, y.shape[1]), np.nan)
+    for i, (d, rx) in enumerate(zip(draws, ranks)):
+        if rx is not None:
+            boot[i] = _prcc_of_ranks(rx, rank_y(d))
     with warnings.catch_warnings():   # a rare 0/1 output can be constant in every resample: NaN
         warnings.simplefilter("ignore", RuntimeWarning)
         conf = z_value(conf_level) * np.nanstd(boot, axis=0, ddof=1)
-    return {"prcc": Indices(value, conf)}
+    if resamples - left_out < 2:
+        conf[:] = np.nan
+    return {"prcc": Indices(value, conf, redrawn, left_out)}
+
+
+# a degenerate resample is drawn again at most this many times before it is left out
+REDRAWS = 20
+
+
+def _distinct_rows(draws: np.ndarray, point: np.ndarray) -> np.ndarray:
+    """Per resample (row of ``draws``), the number of distinct design points drawn; ``point``
+    numbers each design row's point (equal rows, as a list design may repeat, share one)."""
+    drawn = np.sort(point[draws], axis=1)
+    return 1 + (np.diff(drawn, axis=1) != 0).sum(axis=1)
+
+
+def _full_rank(rx: np.ndarray) -> bool:
+    """Whether the centred factor ranks of a resample span k dimensions (else a factor's ranks are
+    a linear function of the others' there and its partial correlation is undefined)."""
+    c = rx - rx.mean(axis=0)
+    s = np.linalg.svd(c, compute_uv=False)
+    return bool(len(s) and s[-1] > 1e-8 * s[0])
+
+
+def _usable_resamples(draws: np.ndarray, x: np.ndarray, rank_x: "ResampleRanks",
+                      rng: np.random.Generator) -> tuple[list[np.ndarray | None], int, int]:
+    """The factor ranks of each resample, a degenerate one drawn again (in place in ``draws``).
+
+    Degenerate: fewer than k + 2 distinct design points (k factors and an intercept fit k + 1
+    points exactly, the residuals vanish) or factor ranks of lower rank than k (the normal
+    equations are singular).  It depends on the design only, never on the outputs, so every
+    output column sees the same draws.  Redraws come from the same generator after the first
+    draws, so a design that never draws a degenerate resample keeps its numbers.  Returns the
+    ranks (None where still degenerate after :data:`REDRAWS` tries: left out), how many
+    resamples were drawn again and how many were left out."""
+    n, k = x.shape
+    point = np.asarray(np.unique(x, axis=0, return_inverse=True)[1]).reshape(-1)
+    # ~63 % of n distinct points per resample: far above k + 2 in a design of 20 (k + 2) runs, so
+    # counting (a sort of every resample) is only worth it in smaller ones
+    small = n < 20 * (k + 2)
+    enough = _distinct_rows(draws, point) >= k + 2 if small else np.ones(len(draws), dtype=bool)
+    ranks: list[np.ndarray | None] = []
+    redrawn = left_out = 0
+    for i in range(len(draws)):
+        rx = rank_x(draws[i]) if enough[i] else None
+        if rx is not None and _full_rank(rx):
+            ranks.append(rx)
+            continue
+        redrawn += 1
+        for _ in range(REDRAWS):
+            draws[i] = rng.integers(n, size=n)
+            rx = rank_x(draws[i]) if _distinct_rows(draws[i:i + 1], point)[0] >= k + 2 else None
+            if rx is not None and _full_rank(rx):
+                break
+            rx = None
+        ranks.append(rx)
+        left_out += rx is None
+    return ranks, redrawn, left_out
 
 
 # ----------------------------------------------------------------------------- level designs

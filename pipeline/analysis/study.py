@@ -8,15 +8,23 @@ Reads only what the study stored (``manifest.json``, ``design.parquet`` in desig
 * ``sensitivity_timeseries.parquet`` and ``sensitivity.rrd``: indices of the gallery pressure,
   eccentricity and valve opening at every output time (Saltelli and Morris designs).
 
-Nothing undefined is fed to an estimator: a study with failed or unfinished runs is refused, a
-metric undefined in some runs is reported as not analysable (or, for given samples with
-``drop_undefined``, analysed on the runs where it is defined), and ``oscillating`` is analysed as
-a 0/1 outcome, i.e. as the probability of oscillation.
+(or into ``AnalysisOptions.out``: a study folder is only read, so a read-only one can be analysed).
+
+Nothing undefined is fed to an estimator: a study with unfinished runs is refused; one with failed
+runs too, unless ``drop_failed``: then given samples lose those runs, a Saltelli design each base
+sample's whole block (A, AB_i, BA_i, B) that holds one, a Morris design each trajectory that holds
+one -- at most ``max_drop`` of the design's runs -- and the estimators see the rest as a smaller
+design of the same kind.  Failures are not random (they cluster where the pump leaves its working
+range), so such indices describe the region of the design that ran; the notes say where the
+dropped runs lie.  A metric undefined in some runs is reported as not analysable (or, for given
+samples with ``drop_undefined``, analysed on the runs where it is defined), and ``oscillating`` is
+analysed as a 0/1 outcome, i.e. as the probability of oscillation.
 """
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+import tempfile
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Callable
 
@@ -28,12 +36,12 @@ from model.params import did_you_mean
 from .. import store
 from . import estimators as est
 
-__all__ = ["AnalysisError", "AnalysisOptions", "Analysis", "analyze_study", "METHODS", "SIGNALS",
-           "INDEX_COLUMNS", "default_metrics"]
+__all__ = ["AnalysisError", "AnalysisOptions", "Analysis", "Dropped", "analyze_study", "METHODS", "SIGNALS",
+           "INDEX_COLUMNS", "default_metrics", "writable_folder"]
 
 SIGNALS = ("gallery_pressure_pa", "eccentricity_pu", "valve_opening_pu")
 INDEX_COLUMNS = ["metric", "factor", "factor_2", "method", "index", "level", "scale", "value",
-                 "conf_low", "conf_high", "n_runs"]
+                 "conf_low", "conf_high", "n_runs", "n_dropped"]
 TIME_COLUMNS = ["time_s", "signal", "factor", "index", "value", "conf_low", "conf_high"]
 # run-table columns that describe the run, not the pump
 BOOKKEEPING = ("solver_steps", "solver_nfev", "wall_time_s")
@@ -53,6 +61,39 @@ class AnalysisOptions:
     width: float = 0.1                       # CI width the convergence verdict asks for
     drop_undefined: bool = False
     time_resolved: bool = True
+    drop_failed: bool = False                # analyse the design without its failed runs' rows
+    max_drop: float = 0.1                    # ... refused when more than this share of runs would go
+    out: Path | None = None                  # where the files go (None: the study folder)
+
+
+@dataclass
+class Dropped:
+    """What ``drop_failed`` left out of the design."""
+
+    failed: list[str]            # the failed runs' ids
+    n_runs: int                  # distinct runs dropped: the failed ones and the rest of their blocks
+    n_design_runs: int           # distinct runs of the whole design
+    unit: str                    # what was dropped whole: "runs", "base samples", "trajectories", ...
+    units: list[int]             # which (0-based: design rows, base samples, trajectories)
+    n_units: int                 # of how many
+    where: str                   # the failed runs' factor values against the design's ranges
+    statuses: str                # "2 timeout, 1 failed"
+
+    def note(self) -> str:
+        share = self.n_runs / self.n_design_runs
+        if self.unit == "runs":
+            what = f"design rows {_listed(self.units)}"
+        else:
+            what = (f"{len(self.units)} of {self.n_units} {self.unit} ({_listed(self.units)}), "
+                    f"{self.n_runs} runs in all")
+        return (f"--drop-failed: {len(self.failed)} of {self.n_design_runs} runs failed ({self.statuses}); "
+                f"dropped {what} ({share:.1%} of the runs); the failed runs lie at {self.where}. Failures are "
+                "not random: the indices describe the region of the design that ran, not the whole design")
+
+
+def _listed(items: list[int], most: int = 10) -> str:
+    shown = ", ".join(str(i) for i in items[:most])
+    return shown + (f" and {len(items) - most} more" if len(items) > most else "")
 
 
 @dataclass
@@ -70,6 +111,8 @@ class Analysis:
     notes: list[str] = field(default_factory=list)
     verdict: str | None = None
     files: list[Path] = field(default_factory=list)
+    factor_kinds: dict[str, str] = field(default_factory=dict)   # factor -> "scale", "values" or "range"
+    dropped: Dropped | None = None
 
 
 @dataclass
@@ -85,12 +128,15 @@ class _Inputs:
     run_ids: np.ndarray           # (n_rows,) run id of each design row
     runs: pd.DataFrame            # runs.parquet indexed by run_id
     base: dict[str, float]        # base values of the factors
+    out: Path | None = None       # where the analysis writes (the study folder unless told)
+    n_design_runs: int = 0        # distinct runs of the whole design, before any was dropped
+    dropped: Dropped | None = None  # what --drop-failed left out
 
 
 # ------------------------------------------------------------------------------ reading
 
 
-def _read(folder: Path) -> _Inputs:
+def _read(folder: Path, opts: AnalysisOptions | None = None) -> _Inputs:
     try:
         layout = store.layout_of(folder)
     except store.PathError as err:
@@ -110,14 +156,15 @@ def _read(folder: Path) -> _Inputs:
         factors = [c for c in design_table.columns if c not in ("case_index", "run_id", "label")]
     x = design_table[factors].to_numpy(dtype=np.float64) if factors else np.empty((len(design_table), 0))
     base = {k: float(v["base"]) for k, v in (study.get("factors") or {}).items()}
-    inputs = _Inputs(layout, manifest, design, options, factors, x,
-                     design_table["run_id"].to_numpy(dtype=object), runs, base)
-    _check_complete(inputs, folder)
-    return inputs
+    run_ids = design_table["run_id"].to_numpy(dtype=object)
+    inputs = _Inputs(layout, manifest, design, options, factors, x, run_ids, runs, base,
+                     n_design_runs=len(pd.unique(run_ids)))
+    return _check_complete(inputs, folder, opts or AnalysisOptions())
 
 
-def _check_complete(inputs: _Inputs, folder: Path) -> None:
-    """Refuse unfinished and failed runs: an estimator never sees a hole in its design."""
+def _check_complete(inputs: _Inputs, folder: Path, opts: AnalysisOptions) -> _Inputs:
+    """Refuse unfinished runs, and failed ones unless ``opts.drop_failed`` (then the design
+    without them): an estimator never sees a hole in its design."""
     source = inputs.manifest["study"].get("source", "STUDY.yaml")
     wanted = pd.unique(inputs.run_ids)
     missing = [r for r in wanted if r not in inputs.runs.index]
@@ -126,11 +173,77 @@ def _check_complete(inputs: _Inputs, folder: Path) -> None:
                             f"(e.g. {', '.join(missing[:3])}); finish the study first: vdop-doe run {source}")
     status = inputs.runs.loc[wanted, "status"].astype(str)
     failed = status[status != "ok"]
-    if len(failed):
+    if len(failed) and not opts.drop_failed:
         shown = ", ".join(f"{rid} [{st}]" for rid, st in list(failed.items())[:5])
         more = f" and {len(failed) - 5} more" if len(failed) > 5 else ""
         raise AnalysisError(f"{folder}: {len(failed)} of {len(wanted)} runs failed ({shown}{more}); "
-                            f"sensitivity needs every run of the design: vdop-doe run {source} --rerun-failed")
+                            "allowed: a design whose runs all succeeded; --drop-failed analyses the rest "
+                            f"(vdop-doe analyze {folder} --drop-failed), or vdop-doe run {source} --rerun-failed")
+    if not len(failed):
+        return inputs
+    return _drop_failed(inputs, folder, opts, set(failed.index), status)
+
+
+# how a design is cut into the parts --drop-failed drops whole: (unit name, rows per unit)
+def _drop_unit(inputs: _Inputs) -> tuple[str, int]:
+    k = len(inputs.factors)
+    if inputs.design == "saltelli":
+        return "base samples", (2 * k + 2 if inputs.options.get("second_order", True) else k + 2)
+    if inputs.design == "morris":
+        return "trajectories", k + 1
+    return "runs", 1
+
+
+def _drop_failed(inputs: _Inputs, folder: Path, opts: AnalysisOptions, failed: set[str],
+                 status: pd.Series) -> _Inputs:
+    """The design without the units (rows, Saltelli blocks, Morris trajectories) that hold a failed
+    run; refused above ``opts.max_drop`` of the design's runs."""
+    if inputs.design == "full_factorial":
+        raise AnalysisError(f"{folder}: --drop-failed: got a full_factorial design with {len(failed)} failed "
+                            "runs; allowed: sampled designs and one_at_a_time (an ANOVA needs every cell)")
+    if inputs.design == "one_at_a_time":
+        labels = inputs.runs.loc[list(failed), "label"].astype(str)
+        if (labels == "base").any():
+            raise AnalysisError(f"{folder}: --drop-failed: got a failed base run; allowed: failed levels only "
+                                "(every effect is against the base run)")
+    unit, per = _drop_unit(inputs)
+    n_rows = len(inputs.run_ids)
+    if n_rows % per:
+        raise AnalysisError(f"{folder}: design.parquet: got {n_rows} rows; allowed: a multiple of {per} "
+                            f"(whole {unit} of a {inputs.design} design)")
+    bad_row = np.array([rid in failed for rid in inputs.run_ids])
+    bad_unit = bad_row.reshape(-1, per).any(axis=1)
+    keep = np.repeat(~bad_unit, per)
+    kept_runs = len(pd.unique(inputs.run_ids[keep]))
+    n_dropped = inputs.n_design_runs - kept_runs
+    share = n_dropped / inputs.n_design_runs
+    units = [int(u) for u in np.flatnonzero(bad_unit)]
+    holding = f"{len(units)} {unit} with a failed run" if unit != "runs" else f"{len(failed)} failed"
+    if share > opts.max_drop:
+        raise AnalysisError(f"{folder}: --drop-failed: got {n_dropped} of {inputs.n_design_runs} runs to drop "
+                            f"({share:.1%}: {holding}); allowed: at most {opts.max_drop:.0%} of the runs "
+                            f"(--max-drop {opts.max_drop:g}; or rerun the failed runs)")
+    if not keep.any():
+        raise AnalysisError(f"{folder}: --drop-failed: got every run of the design to drop; allowed: a design "
+                            "with runs that succeeded")
+    kinds = status[list(failed)].value_counts()
+    dropped = Dropped(sorted(failed), n_dropped, inputs.n_design_runs, unit, units, len(bad_unit),
+                      _where(inputs, bad_row), ", ".join(f"{n} {st}" for st, n in kinds.items()))
+    return replace(inputs, x=inputs.x[keep], run_ids=inputs.run_ids[keep], dropped=dropped)
+
+
+def _where(inputs: _Inputs, bad_row: np.ndarray) -> str:
+    """Where the failed runs lie: per factor, their values against the design's range."""
+    parts = []
+    for j, f in enumerate(inputs.factors):
+        col, bad = inputs.x[:, j], inputs.x[bad_row, j]
+        lo, hi = float(np.min(col)), float(np.max(col))
+        span = hi - lo
+        if span > 0:
+            a, b = (float(np.min(bad)) - lo) / span, (float(np.max(bad)) - lo) / span
+            parts.append(f"{f} {np.min(bad):.4g}..{np.max(bad):.4g} ({a:.0%}..{b:.0%} of its range "
+                         f"{lo:.4g}..{hi:.4g})")
+    return "; ".join(parts) if parts else "every factor at one value"
 
 
 def default_metrics(runs: pd.DataFrame) -> list[str]:
@@ -153,26 +266,29 @@ def _outputs(inputs: _Inputs, metric: str) -> np.ndarray:
 
 
 def _rows(metric: str, method: str, factors: list[str], indices: dict[str, est.Indices], n_runs: int,
-          col: int = 0) -> list[dict[str, Any]]:
+          col: int = 0, n_dropped: int = 0) -> list[dict[str, Any]]:
     rows = []
     for name, ind in indices.items():
         if ind.value.ndim == 3:   # pairs (S2): upper triangle
             for j in range(len(factors)):
                 for m in range(j + 1, len(factors)):
                     rows.append(_row(metric, factors[j], method, name, ind.value[j, m, col], ind.conf[j, m, col],
-                                     n_runs, factor_2=factors[m]))
+                                     n_runs, factor_2=factors[m], n_dropped=n_dropped))
         else:
             for j, f in enumerate(factors):
-                rows.append(_row(metric, f, method, name, ind.value[j, col], ind.conf[j, col], n_runs))
+                rows.append(_row(metric, f, method, name, ind.value[j, col], ind.conf[j, col], n_runs,
+                                 n_dropped=n_dropped))
     return rows
 
 
-def _row(metric, factor, method, index, value, conf, n_runs, *, factor_2=None, level=math.nan, scale=math.nan):
+def _row(metric, factor, method, index, value, conf, n_runs, *, factor_2=None, level=math.nan, scale=math.nan,
+         n_dropped=0):
     value, conf = float(value), float(conf)
     return {"metric": metric, "factor": factor, "factor_2": factor_2, "method": method, "index": index,
             "level": float(level), "scale": float(scale), "value": value,
             "conf_low": value - conf if math.isfinite(conf) else math.nan,
-            "conf_high": value + conf if math.isfinite(conf) else math.nan, "n_runs": int(n_runs)}
+            "conf_high": value + conf if math.isfinite(conf) else math.nan, "n_runs": int(n_runs),
+            "n_dropped": int(n_dropped)}
 
 
 @dataclass(frozen=True)
@@ -264,19 +380,29 @@ def analyze_study(folder: str | Path, options: AnalysisOptions | None = None) ->
         raise AnalysisError(f"--conf: got {opts.conf_level}; allowed: a number in (0, 1), e.g. 0.95")
     if not opts.width > 0.0:
         raise AnalysisError(f"--width: got {opts.width}; allowed: a number > 0")
-    inputs = _read(folder)
+    if not 0.0 <= opts.max_drop < 1.0:
+        raise AnalysisError(f"--max-drop: got {opts.max_drop}; allowed: a share of the runs in [0, 1), e.g. 0.1")
+    inputs = _read(folder, opts)
+    inputs.out = writable_folder(Path(opts.out) if opts.out is not None else inputs.layout.root)
     if inputs.design not in METHODS:
         raise AnalysisError(f"{folder}: design {inputs.design!r} has no sensitivity method; "
                             f"allowed: {', '.join(METHODS)}")
     method = METHODS[inputs.design]
     seed = int(inputs.manifest.get("seed", 0) if opts.seed is None else opts.seed)
     metrics = _select_metrics(inputs, opts, folder)
-    result = Analysis(folder, inputs.design, method.name, len(pd.unique(inputs.run_ids)), pd.DataFrame())
+    result = Analysis(folder, inputs.design, method.name, len(pd.unique(inputs.run_ids)), pd.DataFrame(),
+                      dropped=inputs.dropped)
+    if inputs.dropped is not None:
+        result.notes.append(inputs.dropped.note())
+    result.factor_kinds = {k: str(v.get("kind", "")) for k, v in (inputs.manifest["study"].get("factors") or {}).items()}
     if method.indices is None:
         rows = (_oat if inputs.design == "one_at_a_time" else _anova)(inputs, metrics, result)
+        for row in rows:   # level designs: the failed levels --drop-failed left out
+            row["n_dropped"] = inputs.n_design_runs - result.n_runs
     else:
         rows = _sampled(inputs, method, metrics, opts, seed, result)
     result.indices = pd.DataFrame(rows, columns=INDEX_COLUMNS)
+    result.indices["n_dropped"] = result.indices["n_dropped"].astype("int64")
     if "oscillating" in metrics and "oscillating" not in result.not_analysable:
         share = float(np.nanmean(_outputs(inputs, "oscillating")))
         result.notes.append(f"oscillating is analysed as a probability: {share:.1%} of the design's runs oscillate")
@@ -284,15 +410,38 @@ def analyze_study(folder: str | Path, options: AnalysisOptions | None = None) ->
         share = float(np.nanmean(_outputs(inputs, "stable")))
         result.notes.append(f"stable is analysed as a probability: {share:.1%} of the design's runs are stable at "
                             "every speed (eigenvalues of the linearised loop)")
-    _write_table(inputs.layout.root / "sensitivity.parquet", result.indices, result)
+    _write_table(inputs.out / "sensitivity.parquet", result.indices, result)
     if method.sizes is not None and method.indices is not None:
         result.convergence, result.verdict = _convergence(inputs, method, metrics, opts, seed, result)
-        _write_table(inputs.layout.root / "convergence.parquet", result.convergence, result)
+        _write_table(inputs.out / "convergence.parquet", result.convergence, result)
     if method.time_resolved and opts.time_resolved:
         from . import timeresolved
 
         timeresolved.analyze(inputs, method, opts, seed, result)
     return result
+
+
+def writable_folder(out: Path) -> Path:
+    """``out``, made if missing, after one probe write: a folder the analysis cannot write fails
+    before any estimate is computed (an OSError: exit 3, naming the folder and --out)."""
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=out, prefix=".probe-"):
+            pass
+    except OSError as err:
+        raise OSError(err.errno, err.strerror, str(out)) from None
+    return out
+
+
+def _note_resamples(indices: dict[str, est.Indices], result: Analysis, what: str, prefix: str = "") -> None:
+    """Say how PRCC's bootstrap dealt with degenerate resamples (too few distinct runs)."""
+    ind = indices.get("prcc")
+    if ind is None or not ind.redrawn:
+        return
+    left = (f"; {ind.left_out} still degenerate after {est.REDRAWS} tries were left out of the interval"
+            if ind.left_out else "")
+    result.notes.append(f"{what}{prefix}: {ind.redrawn} bootstrap resamples drew too few distinct runs for "
+                        f"prcc (a singular fit) and were drawn again{left}")
 
 
 def _write_table(path: Path, frame: pd.DataFrame, result: Analysis) -> None:
@@ -342,11 +491,16 @@ def _sampled(inputs: _Inputs, method: Method, metrics: list[str], opts: Analysis
     groups: dict[bytes, tuple[np.ndarray, list[str], list[np.ndarray]]] = {}
     for metric in metrics:
         y = _outputs(inputs, metric)
+        if not given and len(y) < method.sizes(inputs)[1]:
+            result.not_analysable[metric] = f"no whole {method.size_name[:-1]} in the design"
+            continue
         keep = _usable(inputs, metric, y, result, may_drop=given, drop=opts.drop_undefined)
         if keep is None:
             continue
         if given and keep.sum() < len(inputs.factors) + 3:
-            result.not_analysable[metric] = f"defined in only {int(keep.sum())} runs"
+            result.not_analysable[metric] = (f"{'defined in ' if not keep.all() else ''}only {int(keep.sum())} runs; "
+                                             f"prcc of {len(inputs.factors)} factors needs at least "
+                                             f"{len(inputs.factors) + 3}")
             continue
         group = groups.setdefault(keep.tobytes(), (keep, [], []))
         group[1].append(metric)
@@ -358,9 +512,12 @@ def _sampled(inputs: _Inputs, method: Method, metrics: list[str], opts: Analysis
             indices = _prcc(inputs, y[keep], opts, seed, x=inputs.x[keep])
         else:
             indices = method.indices(inputs, y, opts, seed)
+        _note_resamples(indices, result, f"{', '.join(names)}")
         n_runs = len(pd.unique(inputs.run_ids[keep]))
         for col, metric in enumerate(names):
-            indexed[metric] = _rows(metric, method.name, inputs.factors, indices, n_runs, col)
+            # every run of the design not in this metric's analysis: failed (their blocks) or undefined
+            indexed[metric] = _rows(metric, method.name, inputs.factors, indices, n_runs, col,
+                                    n_dropped=inputs.n_design_runs - n_runs)
     return [row for metric in metrics for row in indexed.get(metric, [])]
 
 
@@ -451,7 +608,13 @@ def _convergence(inputs: _Inputs, method: Method, metrics: list[str], opts: Anal
     rows: list[dict[str, Any]] = []
     analysed = [m for m in metrics if m not in result.not_analysable]
     y_all = np.column_stack([_outputs(inputs, m) for m in analysed]) if analysed else np.empty((0, 0))
-    for s in prefix_sizes(size, min_size) if analysed else []:
+    sizes = prefix_sizes(size, min_size) if analysed else []
+    too_small = sorted({max(1, int(size * f)) for f in PREFIX_FRACTIONS} - set(sizes)) if analysed else []
+    if too_small:
+        result.notes.append(f"convergence: the prefixes of {', '.join(map(str, too_small))} {method.size_name} "
+                            f"are left out ({method.name} of {k} factors: at least {min_size} {method.size_name})")
+    redrawn = left_out = 0
+    for s in sizes:
         y = y_all[: s * per]
         n_runs = len(pd.unique(inputs.run_ids[: s * per]))
         # per prefix, the metrics defined (and varying) on the same runs share one call
@@ -464,13 +627,22 @@ def _convergence(inputs: _Inputs, method: Method, metrics: list[str], opts: Anal
         for keep, cols in groups.values():
             if method.name == "prcc":
                 indices = _prcc(inputs, y[keep][:, cols], opts, seed, x=inputs.x[: s * per][keep])
+                if s < size:     # the whole design's resamples are noted by _sampled
+                    redrawn += indices["prcc"].redrawn
+                    left_out += indices["prcc"].left_out
             else:
                 indices = method.indices(inputs, y[:, cols], opts, seed)
             for i, col in enumerate(cols):
                 for row in _rows(analysed[col], method.name, inputs.factors, indices, n_runs, i):
                     row["size"] = s
                     rows.append(row)
-    frame = pd.DataFrame(rows, columns=INDEX_COLUMNS + ["size"])
+    if redrawn:
+        result.notes.append(f"convergence: {redrawn} bootstrap resamples of the smaller prefixes drew too few "
+                            "distinct runs for prcc (a singular fit) and were drawn again"
+                            + (f"; {left_out} still degenerate after {est.REDRAWS} tries were left out of "
+                               "their intervals" if left_out else ""))
+    columns = [c for c in INDEX_COLUMNS if c != "n_dropped"] + ["size"]
+    frame = pd.DataFrame(rows, columns=columns)
     return frame, _verdict(inputs, method, frame, size, per, opts, result)
 
 

@@ -27,10 +27,21 @@ def _cell(value: float, low: float, high: float, scale: float) -> str:
     return text
 
 
+def _level_row(row: str, kind: str | None, level: float, scale: float) -> str:
+    """A level's row as the run labels write it (designs.Factor.level_label): a factor given by
+    ``values`` as ``key=0.5`` (the absolute value), one given by ``scale`` as ``key x1.5``."""
+    if kind == "values" and math.isfinite(level):
+        return f"{row}={level:g}"
+    return f"{row} x{scale:g}" if math.isfinite(scale) else row
+
+
 def summary_text(analysis) -> str:
     """One block per metric: factors as rows, indices as columns, ``value ±half-width``."""
     frame = analysis.indices
-    lines = [f"{analysis.folder}: {analysis.design} design, {analysis.n_runs} runs, method {analysis.method}"]
+    dropped = getattr(analysis, "dropped", None)
+    runs = (f"{analysis.n_runs} of {dropped.n_design_runs} runs ({dropped.n_runs} dropped: --drop-failed)"
+            if dropped is not None else f"{analysis.n_runs} runs")
+    lines = [f"{analysis.folder}: {analysis.design} design, {runs}, method {analysis.method}"]
     for metric, block in frame.groupby("metric", sort=False):
         unit, scale = _unit(metric)
         lines.append("")
@@ -43,8 +54,10 @@ def summary_text(analysis) -> str:
             for v, lo, hi, idx in zip(table["value"], table["conf_low"], table["conf_high"], table["index"])]
         table["row"] = [f if not isinstance(f2, str) else f"{f} x {f2}"
                         for f, f2 in zip(table["factor"], table["factor_2"])]
-        if table["scale"].notna().any():
-            table["row"] = [r if not math.isfinite(s) else f"{r} x{s:.3g}" for r, s in zip(table["row"], table["scale"])]
+        if table["scale"].notna().any() or table["level"].notna().any():
+            kinds = getattr(analysis, "factor_kinds", {})
+            table["row"] = [_level_row(r, kinds.get(f), lv, s)
+                            for r, f, lv, s in zip(table["row"], table["factor"], table["level"], table["scale"])]
         pivot = table.pivot_table(index="row", columns="index", values="cell", aggfunc="first", sort=False)
         pivot = pivot.fillna("")
         pivot.index.name = None

@@ -71,7 +71,7 @@ def analyze(inputs, method, opts, seed: int, result) -> None:
     table = pd.concat(frames, ignore_index=True)
     for col in ("signal", "factor", "index"):
         table[col] = table[col].astype("string")
-    path = layout.root / "sensitivity_timeseries.parquet"
+    path = inputs.out / "sensitivity_timeseries.parquet"
     store.write_table(path, table)
     result.timeseries = table
     result.files.append(path)
@@ -80,7 +80,7 @@ def analyze(inputs, method, opts, seed: int, result) -> None:
         base = (time, {s: np.median(by_run[s], axis=0) for s in signals})
     result.notes.append(f"time-resolved indices of {', '.join(signals)} at {len(time)} output times; "
                         f"the recording shows them beside {base_note}")
-    rrd = layout.root / "sensitivity.rrd"
+    rrd = inputs.out / "sensitivity.rrd"
     write_recording(rrd, study_name=str(inputs.manifest["study"]["name"]), factors=inputs.factors,
                     time_s=time, series=series, base=base, base_label=base_note.split(" (")[0])
     result.files.append(rrd)

@@ -41,6 +41,7 @@ class StudyData:
     profile_kind: str
     traces: dict[str, pd.DataFrame] = field(default_factory=dict)   # run_id -> thinned trace (small studies)
     bands: dict[str, np.ndarray] | None = None    # signal -> (n_runs, n_points) (large studies)
+    analysis_out: Path | None = None              # where the report writes (its --out, else the study folder)
     band_x: dict[str, np.ndarray] | None = None   # "time_s"/"engine_speed_rpm" -> (n_points,)
 
     @property
@@ -133,12 +134,23 @@ def _band_matrix(layout: store.StudyLayout, run_ids: list[str], index=None):
     return x, mats
 
 
-def sensitivity_tables(layout: store.StudyLayout) -> dict[str, pd.DataFrame]:
-    """The analysis outputs that exist: sensitivity, convergence, timeseries."""
+def analysis_folder(layout: store.StudyLayout, out: Path | None) -> Path:
+    """Where the study's analysis is read from: ``out`` (``--out``) when it holds one, else the
+    study folder when that does, else ``out`` (where the report would run it)."""
+    if out is None:
+        return layout.root
+    if (out / "sensitivity.parquet").is_file() or not (layout.root / "sensitivity.parquet").is_file():
+        return out
+    return layout.root
+
+
+def sensitivity_tables(layout: store.StudyLayout, folder: Path | None = None) -> dict[str, pd.DataFrame]:
+    """The analysis outputs that exist (in ``folder``, default the study folder): sensitivity,
+    convergence, timeseries."""
     out = {}
     for key, name in (("indices", "sensitivity.parquet"), ("convergence", "convergence.parquet"),
                       ("timeseries", "sensitivity_timeseries.parquet")):
-        path = layout.root / name
+        path = (folder or layout.root) / name
         if path.is_file():
             out[key] = store.read_table(path)
     return out

@@ -25,6 +25,7 @@ import numpy as np
 import pandas as pd
 
 from .. import store
+from ..analysis.study import writable_folder
 from . import data as rdata
 from . import figures as figs
 
@@ -57,10 +58,14 @@ grid-template-columns: max-content auto; gap: 2px 16px; } dt { font-weight: 600;
 """
 
 
-def build_report(folder: str | Path, *, analyze: bool = True) -> Path:
-    """Write ``<folder>/report.html`` from the stored study and return its path."""
+def build_report(folder: str | Path, *, analyze: bool = True, out: str | Path | None = None) -> Path:
+    """Write ``<folder>/report.html`` (or ``<out>/report.html``: the study folder is then only
+    read, and an analysis the report runs is written there too) and return its path."""
     t0 = time.perf_counter()
     study = rdata.load(folder)
+    # a folder the page cannot be written into fails now, not after every figure is drawn
+    target = writable_folder(Path(out) if out is not None else study.layout.root)
+    study.analysis_out = target
     notes: list[str] = []
     parts = [_header(study), _section("traces", "Pressure, eccentricity, valve opening and flows", _traces(study))]
     parts.append(_section("sensitivity", "Sensitivity", _sensitivity(study, analyze, notes)))
@@ -76,7 +81,7 @@ def build_report(folder: str | Path, *, analyze: bool = True) -> Path:
             f"<style>{CSS}</style></head><body>\n{body}\n"
             f"<p class=\"note\">written by vdop-doe report in {time.perf_counter() - t0:.1f} s from the files "
             f"in {html.escape(str(study.folder))}</p></body></html>\n")
-    path = study.layout.root / "report.html"
+    path = target / "report.html"
     store.atomic_write(path, lambda tmp: tmp.write_text(page, encoding="utf-8"))
     return path
 
@@ -207,18 +212,20 @@ def _base_trace(study: rdata.StudyData):
 
 
 def _sensitivity(study: rdata.StudyData, analyze: bool, notes: list[str]) -> list:
-    tables = rdata.sensitivity_tables(study.layout)
-    stale = "indices" in tables and os.path.getmtime(study.layout.root / "sensitivity.parquet") < \
+    # the analysis --out wrote beside the page, else the study folder's own
+    where = rdata.analysis_folder(study.layout, study.analysis_out)
+    tables = rdata.sensitivity_tables(study.layout, where)
+    stale = "indices" in tables and os.path.getmtime(where / "sensitivity.parquet") < \
         os.path.getmtime(study.layout.runs_parquet)
     if ("indices" not in tables or stale) and analyze:
-        from ..analysis import AnalysisError, analyze_study
+        from ..analysis import AnalysisError, AnalysisOptions, analyze_study
 
         try:
-            analyze_study(study.folder)
+            analyze_study(study.folder, AnalysisOptions(out=study.analysis_out))
             notes.append("the sensitivity analysis was run for this report (vdop-doe analyze, default options)")
         except AnalysisError as err:
             return [f"<p>Not available: {html.escape(str(err))}</p>"]
-        tables = rdata.sensitivity_tables(study.layout)
+        tables = rdata.sensitivity_tables(study.layout, study.analysis_out)
     if "indices" not in tables or tables["indices"].empty:
         return ["<p>Not available: run <code>vdop-doe analyze</code> first.</p>"]
     indices = tables["indices"]
@@ -321,16 +328,19 @@ def _runs_table(study: rdata.StudyData) -> str:
     shown = pd.concat([failed, runs[runs["status"] == "ok"].head(max(TABLE_MAX_ROWS - len(failed), 0))])
     shown = shown.sort_values("case_index") if "case_index" in shown else shown
     metrics = [(c, h) for c, h in TABLE_METRICS if c in runs]
-    head = ["run", "label", *study.factors, "status", *[h for _, h in metrics], "message"]
+    head = ["run", "label", *study.factors, "status", "warnings", *[h for _, h in metrics], "message"]
     lines = ["<table><thead><tr>" + "".join(f"<th>{html.escape(h)}</th>" for h in head) + "</tr></thead><tbody>"]
     for _, row in shown.iterrows():
         cells = [f"<td><code>{html.escape(str(row['run_id'])[:8])}</code></td>", f"<td>{html.escape(str(row['label']))}</td>"]
         cells += [f'<td class="num">{_fmt(row[f])}</td>' for f in study.factors]
         cells.append(f"<td>{html.escape(str(row['status']))}</td>")
+        codes = row.get("warnings")          # runs.parquet from before the column: none
+        codes = "" if codes is None or codes is pd.NA else str(codes)
+        cells.append(f"<td>{html.escape(codes)}</td>")
         for column, _ in metrics:
             scale = 1e-5 if column.endswith("_pa") else 1.0
             cells.append(f'<td class="num">{_fmt(row[column], scale)}</td>')
-        message = "" if row["status"] == "ok" else str(row.get("message", ""))
+        message = "" if row["status"] == "ok" and not codes else str(row.get("message", ""))
         cells.append(f"<td>{html.escape(message)}</td>")
         css = ' class="failed"' if row["status"] != "ok" else ""
         lines.append(f"<tr{css}>" + "".join(cells) + "</tr>")
