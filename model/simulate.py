@@ -17,7 +17,18 @@ from .steady import characteristic, frame_states
 from .stops import HIT_LOWER, RING, SPOOL, Event, Status
 from .system import OUTPUT_UNITS, PumpSystem, output_frame
 
-__all__ = ["Scenario", "SimulationResult", "simulate", "options_for", "SOLVERS", "OUTPUT_UNITS"]
+__all__ = ["Scenario", "SimulationResult", "simulate", "options_for", "SOLVERS", "OUTPUT_UNITS", "WARNINGS",
+           "warning_codes"]
+
+# A run outside the model's validity keeps its status (it did run) and carries these codes, stable
+# names a table can count and filter on; code -> what it means.
+WARNINGS = {
+    "speed_above_max": "the pump shaft speed exceeds geometry.max_speed_rpm (inlet filling is not modelled)",
+    "window_law_bound": "the valve window velocity exceeds its Bernoulli limit (max_window_bernoulli_ratio > 1: "
+                        "the window flow law is outside its validity)",
+}
+# the combined window law stays below the Bernoulli limit analytically; its ratio may round to 1
+_BERNOULLI_SLACK = 1e-9
 
 
 def _fast(system, profile, output_rate_hz, options):
@@ -114,6 +125,7 @@ class SimulationResult:
     nfev: int = 0
     wall_time_s: float = 0.0
     events: tuple = ()
+    warnings: tuple[str, ...] = ()     # codes of WARNINGS, in that order
 
 
 GRAZE_S = 1e-3  # a body that returns to its stop within this time only grazed it
@@ -203,8 +215,10 @@ def simulate(pump: Pump, scenario: Scenario, *, solver: str = "reference", optio
         out["wall_time_s"] = time.perf_counter() - wall0
         speeds = scenario.profile.speeds_rpm
         message = ("ok" + _start_note(out, float(np.min(speeds)), "the valve is open", "the ring regulates",
-                                      "the lowest speed given") + _range_note(pump, float(np.max(speeds))))
-        return SimulationResult(True, "ok", message, frame, out, wall_time_s=out["wall_time_s"])
+                                      "the lowest speed given") + _range_note(pump, float(np.max(speeds)))
+                   + _window_note(pump, out))
+        return SimulationResult(True, "ok", message, frame, out, wall_time_s=out["wall_time_s"],
+                                warnings=warning_codes(pump, float(np.max(speeds)), out))
     if solver not in SOLVERS:
         raise ValueError(f"solver: got {solver!r}; allowed: {', '.join(SOLVERS)}")
     options = options or DEFAULT_OPTIONS[solver]()
@@ -233,11 +247,24 @@ def simulate(pump: Pump, scenario: Scenario, *, solver: str = "reference", optio
         out["open_from_start"] = _free_at_start(traj, SPOOL)
         out["regulating_from_start"] = _free_at_start(traj, RING)
     message = (traj.message + _start_note(out, float(profile.speed(0.0)), "the valve is open", "the ring regulates")
-               + _range_note(pump, float(np.max(profile.speeds_rpm))))
+               + _range_note(pump, float(np.max(profile.speeds_rpm))) + _window_note(pump, out))
     wall = time.perf_counter() - wall0
     out.update(solver_steps=traj.nsteps, solver_nfev=traj.nfev, wall_time_s=wall)
     return SimulationResult(traj.success, status, message, frame, out, steps=traj.nsteps, nfev=traj.nfev,
-                            wall_time_s=wall, events=tuple(traj.events))
+                            wall_time_s=wall, events=tuple(traj.events),
+                            warnings=warning_codes(pump, float(np.max(profile.speeds_rpm)), out))
+
+
+def warning_codes(pump: Pump, top_speed_rpm: float, metrics: Mapping[str, Any]) -> tuple[str, ...]:
+    """The codes of :data:`WARNINGS` that apply to a run reaching engine speed ``top_speed_rpm``
+    with ``metrics`` (NaN metrics of a failed run raise none)."""
+    codes = []
+    if top_speed_rpm * pump.geometry.speed_ratio > pump.geometry.max_speed_rpm:
+        codes.append("speed_above_max")
+    ratio = metrics.get("max_window_bernoulli_ratio")
+    if ratio is not None and np.isfinite(ratio) and ratio > 1.0 + _BERNOULLI_SLACK:
+        codes.append("window_law_bound")
+    return tuple(codes)
 
 
 def _range_note(pump: Pump, top_speed_rpm: float) -> str:
@@ -247,6 +274,15 @@ def _range_note(pump: Pump, top_speed_rpm: float) -> str:
         return ""
     return (f"; the pump reaches {top:g} rpm, above geometry.max_speed_rpm = {pump.geometry.max_speed_rpm:g} rpm "
             "(inlet filling): the results there are not valid")
+
+
+def _window_note(pump: Pump, metrics: Mapping[str, Any]) -> str:
+    """'; the valve window velocity reaches ...' when the window law leaves its validity, else ''."""
+    ratio = metrics.get("max_window_bernoulli_ratio")
+    if ratio is None or not np.isfinite(ratio) or ratio <= 1.0 + _BERNOULLI_SLACK:
+        return ""
+    return (f"; the valve window velocity reaches {ratio:.3g} x its Bernoulli limit (valve.flow_law "
+            f"{pump.valve.flow_law}): the window law is not valid there")
 
 
 def _start_note(metrics: dict, first_speed_rpm: float, valve_text: str, ring_text: str,

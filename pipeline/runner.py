@@ -36,7 +36,8 @@ from .store import StudyLayout
 from .study import Study, check_runs
 from .worker import RunTask, installed_versions
 
-__all__ = ["StudyOutcome", "OverviewOptions", "run_checked", "run_study", "summary_lines", "write_study_overview",
+__all__ = ["StudyOutcome", "OverviewOptions", "run_checked", "run_study", "summary_lines", "warning_counts",
+           "write_study_overview",
            "RRD_PER_RUN_MAX"]
 
 RRD_PER_RUN_MAX = 50            # studies up to this size get one .rrd per run by default
@@ -57,10 +58,21 @@ class StudyOutcome:
     foreign: int = 0            # files in the run folders that vdop-doe did not write (left alone)
     duplicates: int = 0
     notes: list[str] = field(default_factory=list)
+    strict: bool = False        # `run --strict`: a run with warnings counts as failed
+
+    @property
+    def warned(self) -> pd.DataFrame:
+        """The runs with status ok that have warnings (model.simulate.WARNINGS)."""
+        table = store.with_warning_columns(self.table)
+        return table[(table["status"] == "ok") & (table["n_warnings"] > 0)]
 
     @property
     def failed(self) -> pd.DataFrame:
-        return self.table[self.table["status"] != "ok"]
+        table = store.with_warning_columns(self.table)
+        bad = table["status"] != "ok"
+        if self.strict:
+            bad |= table["n_warnings"] > 0
+        return table[bad]
 
     @property
     def missing(self) -> int:
@@ -173,14 +185,26 @@ def summary_lines(name: str, layout: StudyLayout | None, outcome: StudyOutcome) 
     archive and foreign-file notes, the outcome's notes and the results folder (``layout`` None:
     the study went into an object store)."""
     table = outcome.table
-    ok = int((table["status"] == "ok").sum())
-    lines = [f"{name}: {outcome.total} run(s): {ok} ok, {len(outcome.failed)} failed"
+    warned, failed = outcome.warned, outcome.failed
+    ok = int((table["status"] == "ok").sum()) - len(warned)
+    counts = warning_counts(warned)
+    with_warnings = "" if outcome.strict or warned.empty else \
+        f", {len(warned)} with warnings ({', '.join(f'{n} {code}' for code, n in counts.items())})"
+    strict = f" ({len(warned)} of them for their warnings: --strict)" if outcome.strict and len(warned) else ""
+    lines = [f"{name}: {outcome.total} run(s): {ok} ok{with_warnings}, {len(failed)} failed{strict}"
              + (f", {outcome.missing} not run" if outcome.missing else "")
              + f"; {outcome.executed} run now, {outcome.skipped} already done; {outcome.wall_s:.1f} s"]
-    for row in outcome.failed.head(10).itertuples(index=False):
-        lines.append(f"  failed: {row.label} [{row.status}] {row.message}")
-    if len(outcome.failed) > 10:
-        lines.append(f"  ... {len(outcome.failed) - 10} more in runs.parquet")
+    for row in failed.head(10).itertuples(index=False):
+        lines.append(f"  failed: {row.label} [{row.status if row.status != 'ok' else 'warnings: ' + row.warnings}] "
+                     f"{row.message}")
+    if len(failed) > 10:
+        lines.append(f"  ... {len(failed) - 10} more in runs.parquet")
+    if len(warned) and not outcome.strict:
+        for row in warned.head(3).itertuples(index=False):
+            lines.append(f"  warning: {row.label} [{row.warnings}] {row.message}")
+        lines.append("  (runs with warnings ran outside the model's validity: "
+                     + ("vdop-doe show " + str(layout.root) + " --status warnings lists them; " if layout else "")
+                     + "--strict makes them failures)")
     if outcome.restored:
         lines.append(f"{outcome.restored} run(s) of this design taken back from archive/ (not run again)")
     if outcome.archived and layout is None:        # an object store: show and clean need a local copy
@@ -196,6 +220,15 @@ def summary_lines(name: str, layout: StudyLayout | None, outcome: StudyOutcome) 
     if layout is not None:
         lines.append(f"results: {layout.root}")
     return lines
+
+
+def warning_counts(table: pd.DataFrame) -> dict[str, int]:
+    """code -> number of runs of ``table`` with it (its ``warnings`` column), most frequent first."""
+    counts: dict[str, int] = {}
+    for codes in store.with_warning_columns(table)["warnings"].dropna():
+        for code in filter(None, str(codes).split(",")):
+            counts[code] = counts.get(code, 0) + 1
+    return dict(sorted(counts.items(), key=lambda kv: (-kv[1], kv[0])))
 
 
 def _check_same_study(study: Study, layout: StudyLayout, previous: dict[str, Any] | None, force: bool) -> None:

@@ -54,7 +54,8 @@ __all__ = ["discard_unreadable", "PathError", "LockError", "OtherStudyError", "C
            "verify", "Verified", "write_record", "read_record", "trusted_records", "runs_table",
            "write_table", "write_manifest", "read_manifest", "clean_temporaries", "archive_runs", "restore_runs",
            "archive_manifest", "foreign_files", "all_runs", "clean", "Cleaned", "format_size", "study_lock",
-           "read_runs", "METRIC_COLUMNS", "OPTIONAL_METRIC_COLUMNS", "RESULTS_DIR"]
+           "read_runs", "METRIC_COLUMNS", "OPTIONAL_METRIC_COLUMNS", "RESULTS_DIR", "WARNING_COLUMNS",
+           "record_warnings", "with_warning_columns"]
 
 RESULTS_DIR = "results"
 _SAFE_COMPONENT = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,99}$")
@@ -67,6 +68,9 @@ METRIC_COLUMNS = METRIC_NAMES
 OPTIONAL_METRIC_COLUMNS = STABILITY_METRIC_NAMES
 _BOOL_METRICS = FLAG_NAMES + STABILITY_FLAG_NAMES
 _INT_METRICS = ("solver_steps", "solver_nfev")
+# between status and message (not after it, where the analysis looks for metrics): how many
+# warnings a run has and their codes (model.simulate.WARNINGS), comma-separated, "" when none
+WARNING_COLUMNS = ("n_warnings", "warnings")
 
 
 class PathError(ValueError):
@@ -547,22 +551,52 @@ def runs_table(run_cases, records: Mapping[str, Mapping[str, Any]], base_values:
         for k in keys:
             row[k] = rc.case.values.get(k, base_values.get(k, math.nan))
         row["status"] = record["status"]
+        codes = record_warnings(record)
+        row["n_warnings"], row["warnings"] = len(codes), ",".join(codes)
         row["message"] = record.get("message", "")
         metrics = record.get("metrics") or {}
         for m in metric_names:
             row[m] = metrics.get(m)
         rows.append(row)
     columns = ["run_id", "case_index", "label"] + (["varied", "level_scale", "level_value"] if has_tags else []) + keys + \
-        ["status", "message"] + metric_names
+        ["status", *WARNING_COLUMNS, "message"] + metric_names
     table = pd.DataFrame(rows, columns=columns)
     return _typed(table, keys, metric_names, has_tags)
 
 
+def record_warnings(record: Mapping[str, Any]) -> list[str]:
+    """A run's warning codes: its record's ``warnings``; a record written before they were kept
+    gets those its message and metrics show (the speed note, a Bernoulli ratio above 1)."""
+    if "warnings" in record:
+        return [str(c) for c in record.get("warnings") or ()]
+    codes = []
+    if "above geometry.max_speed_rpm" in str(record.get("message", "")):
+        codes.append("speed_above_max")
+    ratio = (record.get("metrics") or {}).get("max_window_bernoulli_ratio")
+    if isinstance(ratio, (int, float)) and math.isfinite(ratio) and ratio > 1.0 + 1e-9:
+        codes.append("window_law_bound")
+    return codes
+
+
+def with_warning_columns(table: pd.DataFrame) -> pd.DataFrame:
+    """A run table with ``n_warnings`` and ``warnings`` (0 and "" for a runs.parquet written
+    before them), placed before ``message``; the table itself when it has them."""
+    if all(c in table.columns for c in WARNING_COLUMNS):
+        return table
+    out = table.copy()
+    at = list(out.columns).index("message") if "message" in out.columns else len(out.columns)
+    for offset, (col, value, dtype) in enumerate((("n_warnings", 0, "int64"), ("warnings", "", "string"))):
+        if col not in out.columns:
+            out.insert(at + offset, col, pd.Series([value] * len(out), index=out.index, dtype=dtype))
+    return out
+
+
 def _typed(table: pd.DataFrame, keys: list[str], metric_names: list[str], has_tags: bool) -> pd.DataFrame:
     out = table.copy()
-    for col in ["run_id", "label", "status", "message"] + (["varied"] if has_tags else []):
+    for col in ["run_id", "label", "status", "warnings", "message"] + (["varied"] if has_tags else []):
         out[col] = out[col].astype("string")
     out["case_index"] = out["case_index"].astype("int64")
+    out["n_warnings"] = out["n_warnings"].astype("int64")
     for col in keys + (["level_scale", "level_value"] if has_tags else []):
         out[col] = out[col].astype("float64")
     for col in metric_names:
@@ -655,37 +689,48 @@ def foreign_files(layout: StudyLayout) -> list[Path]:
     return out
 
 
+def _move_file(path: Path, target: Path) -> None:
+    target.parent.mkdir(parents=True, exist_ok=True)
+    os.replace(path, target)
+
+
 def archive_runs(layout: StudyLayout, current: set[str]) -> int:
     """Move the files of runs not in ``current`` to ``archive/`` (same sub-folders; a batch file
     with runs of both kinds is split, :func:`pipeline.batches.split_batch`); nothing is deleted,
-    so going back to an earlier variant of the study costs nothing.  Per-run files of vdop-doe
-    before batch files are all archived (they are listed and kept, never resumed: their runs are
-    done again).  Returns the runs moved."""
-    moved = set()
-    for sub, path in list(_run_files(layout)):      # per-run files of an earlier version: never resumed
-        target = layout.archive.root / sub / path.name
-        target.parent.mkdir(parents=True, exist_ok=True)
-        os.replace(path, target)
+    so going back to an earlier variant of the study costs nothing.  Per-run records and time
+    series of vdop-doe before batch files are all archived (they are listed and kept, never
+    resumed: their runs are done again); a run's own recording (``recordings/<run_id>.rrd``,
+    still written) goes with its run, and stays while the run is in the design.  Returns the
+    runs moved, each counted once however many files (a batch row group, a recording, a second
+    copy left by a kill) it had."""
+    moved: set[str] = set()
+    for sub, path in list(_run_files(layout)):
+        if sub == "recordings" and path.stem in current:
+            continue
+        _move_file(path, layout.archive.root / sub / path.name)
         moved.add(path.stem)
-    n = len(moved)
     for path, ids in _batch_runs(layout).items():
         leaving = {r for r in ids if r not in current}
-        if leaving:
-            n += batches.split_batch(path, leaving, layout.archive.timeseries_dir, _write_bytes)
-    return n
+        if leaving and batches.split_batch(path, leaving, layout.archive.timeseries_dir, _write_bytes):
+            moved |= leaving
+    return len(moved)
 
 
 def restore_runs(layout: StudyLayout, current: set[str]) -> int:
-    """Move archived runs in ``current`` back (a variant that recurs); a run the study holds
-    already keeps the study's copy.  Returns the runs restored."""
-    n = 0
+    """Move archived runs in ``current`` back (a variant that recurs), with their recordings; a
+    run the study holds already keeps the study's copy.  Returns the runs restored, each once."""
+    restored: set[str] = set()
     have = set(read_index(layout))
     for path, ids in _batch_runs(layout.archive).items():
         coming = {r for r in ids if r in current and r not in have}
-        if coming:
-            n += batches.split_batch(path, coming, layout.timeseries_dir, _write_bytes)
+        if coming and batches.split_batch(path, coming, layout.timeseries_dir, _write_bytes):
             have |= coming
-    return n
+            restored |= coming
+    for sub, path in list(_run_files(layout.archive)):
+        target = layout.root / sub / path.name
+        if sub == "recordings" and path.stem in have and not target.exists():
+            _move_file(path, target)
+    return len(restored)
 
 
 def _batch_runs(layout: StudyLayout) -> dict[Path, list[str]]:
@@ -721,13 +766,15 @@ def all_runs(layout: StudyLayout, current: Iterable[str] | None = None) -> pd.Da
             if record is not None and record.get("run_id") == path.stem:
                 legacy.append(record)
         for record in [*legacy, *(st.record for st in read_index(base).values())]:
+            codes = record_warnings(record)
             rows.append({"run_id": record["run_id"], "in_design": record["run_id"] in current and base is layout,
                          "label": record.get("label"), "status": record.get("status"),
+                         "n_warnings": len(codes), "warnings": ",".join(codes),
                          "message": record.get("message", ""), **(record.get("values") or {}),
                          **{m: v for m, v in (record.get("metrics") or {}).items()}})
-    table = pd.DataFrame(rows, columns=["run_id", "in_design", "label", "status", "message"]
-                         + list(dict.fromkeys(k for r in rows for k in r if k not in
-                                              ("run_id", "in_design", "label", "status", "message"))))
+    first = ["run_id", "in_design", "label", "status", *WARNING_COLUMNS, "message"]
+    table = pd.DataFrame(rows, columns=first + list(dict.fromkeys(k for r in rows for k in r if k not in first)))
+    table["n_warnings"] = table["n_warnings"].astype("int64")
     return table.sort_values(["in_design", "run_id"], ascending=[False, True], kind="stable").reset_index(drop=True)
 
 

@@ -7,29 +7,106 @@ from __future__ import annotations
 
 import pandas as pd
 
+from model.params import did_you_mean
+from model.stops import Status
+
 from . import store
 
-__all__ = ["SHOW_COLUMNS", "show_text", "clean_line", "verify_lines", "calibration_lines"]
+__all__ = ["SHOW_COLUMNS", "SHOW_MAX_ROWS", "STATUSES", "ShowError", "show_text", "clean_line", "verify_lines",
+           "calibration_lines"]
 
-SHOW_COLUMNS = ("label", "status", "cracking_speed_rpm", "onset_speed_rpm", "regulated_pressure_pa",
+SHOW_COLUMNS = ("label", "status", "n_warnings", "warnings", "cracking_speed_rpm", "onset_speed_rpm", "regulated_pressure_pa",
                 "max_gallery_pressure_pa", "min_eccentricity_pu", "max_valve_opening_pu", "oscillating",
                 "stable", "unstable_from_rpm", "least_damped_frequency_hz",   # steady studies only
                 "energy_saved_j", "wall_time_s")
 VERIFY_LISTED = 20      # broken runs named one by one; the rest counted
+SHOW_MAX_ROWS = 200     # above this, show prints a summary unless asked for rows
+SHOW_SUMMARY_ROWS = 10  # the first rows a summary shows
+# the statuses a run may have (model.stops.Status, and a combination the parameter checks refuse)
+STATUSES = tuple(s.label for s in Status) + ("invalid",)
+WARNINGS_FILTER = "warnings"   # --status warnings: the runs with warnings, whatever their status
 
 
-def show_text(table: pd.DataFrame, *, all_columns: bool = False, all_runs: bool = False) -> str:
+class ShowError(ValueError):
+    """An option of ``show`` names a column or status the table does not have (one line)."""
+
+
+def show_text(table: pd.DataFrame, *, all_columns: bool = False, all_runs: bool = False, head: int | None = None,
+              sort: str | None = None, status: str | None = None, all_rows: bool = False, folder=None) -> str:
     """The metrics table: every column in SI units (``all_columns``), else SHOW_COLUMNS with the
-    pressures in bar (``_pa`` columns renamed ``_bar``); ``all_runs`` puts run id and in_design first."""
-    if not all_columns:
-        first = ("run_id", "in_design") if all_runs else ()
-        table = table[[c for c in first + SHOW_COLUMNS if c in table.columns]].copy()
-        pressures = [c for c in table.columns if c.endswith("_pa")]
-        table[pressures] = table[pressures] * 1e-5
-        table = table.rename(columns={c: c.removesuffix("_pa") + "_bar" for c in pressures})
+    pressures in bar (``_pa`` columns renamed ``_bar``); ``all_runs`` puts run id and in_design first.
+
+    ``status`` keeps the runs of one status (or ``warnings``: those with warnings), ``sort`` orders
+    by a column (``-COL`` descending; a ``_bar`` name sorts by its ``_pa`` column; missing values
+    last), ``head`` keeps the first rows.  A table of more than :data:`SHOW_MAX_ROWS` rows becomes
+    a summary (counts by status and warning, then the first rows) unless ``head``, ``status`` or
+    ``all_rows`` is given.  A table from before the warnings columns shows 0 and "" there.
+    """
+    table = store.with_warning_columns(table)
+    total = len(table)
+    if status is not None:
+        table = _with_status(table, status)
+    if sort is not None:
+        table = _sorted(table, sort)
+    shown = table if head is None else table.head(head)
+    if head is None and status is None and not all_rows and len(table) > SHOW_MAX_ROWS:
+        return _summary(table, _columns(table.head(SHOW_SUMMARY_ROWS), all_columns, all_runs), total, folder)
+    return _render(_columns(shown, all_columns, all_runs))
+
+
+def _columns(table: pd.DataFrame, all_columns: bool, all_runs: bool) -> pd.DataFrame:
+    if all_columns:
+        return table
+    first = ("run_id", "in_design") if all_runs else ()
+    table = table[[c for c in first + SHOW_COLUMNS if c in table.columns]].copy()
+    pressures = [c for c in table.columns if c.endswith("_pa")]
+    table[pressures] = table[pressures] * 1e-5
+    return table.rename(columns={c: c.removesuffix("_pa") + "_bar" for c in pressures})
+
+
+def _render(table: pd.DataFrame) -> str:
     with pd.option_context("display.max_rows", None, "display.max_columns", None, "display.width", 250,
                            "display.float_format", "{:.6g}".format):
         return table.to_string(index=False)
+
+
+def _with_status(table: pd.DataFrame, status: str) -> pd.DataFrame:
+    allowed = list(dict.fromkeys([*STATUSES, *table["status"].dropna().astype(str), WARNINGS_FILTER]))
+    if status not in allowed:
+        raise ShowError(f"--status: got {status!r}; allowed: {', '.join(allowed)}" + did_you_mean(status, allowed))
+    if status == WARNINGS_FILTER:
+        return table[table["n_warnings"] > 0]
+    return table[table["status"] == status]
+
+
+def _sorted(table: pd.DataFrame, sort: str) -> pd.DataFrame:
+    descending = sort.startswith("-")
+    name = sort[1:] if descending else sort
+    column = name.removesuffix("_bar") + "_pa" if name.endswith("_bar") and name not in table.columns else name
+    if column not in table.columns:
+        shown = [*table.columns, *(c.removesuffix("_pa") + "_bar" for c in table.columns if c.endswith("_pa"))]
+        raise ShowError(f"--sort: got {sort!r}; allowed: a column of the table (-COL: descending), e.g. "
+                        f"{', '.join(c for c in SHOW_COLUMNS[2:6] if c in table.columns)}" + did_you_mean(name, shown))
+    return table.sort_values(column, ascending=not descending, na_position="last", kind="stable")
+
+
+def _summary(table: pd.DataFrame, first: pd.DataFrame, total: int, folder) -> str:
+    """Counts of a big table by status and warning code, then its first rows, and how to see more."""
+    by_status = table["status"].astype(str).value_counts()
+    lines = [f"{total} run(s): " + ", ".join(f"{n} {s}" for s, n in by_status.items())
+             + f"; {int((table['n_warnings'] > 0).sum())} with warnings"]
+    counts: dict[str, int] = {}
+    for codes in table["warnings"].dropna().astype(str):
+        for code in filter(None, codes.split(",")):
+            counts[code] = counts.get(code, 0) + 1
+    if counts:
+        lines.append("warnings: " + ", ".join(f"{n} {code}" for code, n in sorted(counts.items(),
+                                                                               key=lambda kv: (-kv[1], kv[0]))))
+    where = f"vdop-doe show {folder}" if folder is not None else "show"
+    lines += [f"first {len(first)} row(s):", _render(first),
+              f"more than {SHOW_MAX_ROWS} rows: {where} --head N, --status STATUS (or warnings), --sort COL, "
+              "or --all-rows for every row"]
+    return "\n".join(lines)
 
 
 def clean_line(root, done, *, keep_current: bool) -> str:

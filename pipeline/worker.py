@@ -93,24 +93,27 @@ def _outcome(record: dict[str, Any]) -> RunOutcome:
 # ------------------------------------------------------------------------------ one run
 
 
-def _simulate_case(task: RunTask) -> tuple[str, str, dict[str, Any], Any]:
-    """Status, message, metrics of one run, and its result when it has a series to store."""
+def _simulate_case(task: RunTask) -> tuple[str, str, dict[str, Any], Any, tuple[str, ...]]:
+    """Status, message, metrics of one run, its result when it has a series to store, and its
+    warning codes (:data:`model.simulate.WARNINGS`)."""
     rc = task.run_case
     if rc.pump is None:
-        return STATUS_INVALID, rc.invalid or "invalid parameters", {}, None
+        return STATUS_INVALID, rc.invalid or "invalid parameters", {}, None, ()
     # the solver's own defaults under the options the study gives (fast: atol_pu 1e-6, not the reference's)
     options = options_for(task.solver, task.solver_options) if task.solver_options else None
     result = simulate(rc.pump, task.scenario, solver=task.solver, options=options,
                       wall_time_limit_s=task.timeout_s, measured=task.measured)
     if result.success:
-        return result.status, result.message, dict(result.metrics), result
-    return result.status, result.message, {k: result.metrics.get(k) for k in _KEEP_ON_FAILURE}, None
+        return result.status, result.message, dict(result.metrics), result, result.warnings
+    return (result.status, result.message, {k: result.metrics.get(k) for k in _KEEP_ON_FAILURE}, None,
+            result.warnings)
 
 
-def _record(task: RunTask, status: str, message: str, metrics: dict[str, Any]) -> dict[str, Any]:
+def _record(task: RunTask, status: str, message: str, metrics: dict[str, Any],
+            warnings: tuple[str, ...] = ()) -> dict[str, Any]:
     rc = task.run_case
     record = {"run_id": rc.run_id, "case_index": rc.case.index, "label": rc.case.label, "values": rc.case.values,
-              "status": status, "message": message, "metrics": metrics,
+              "status": status, "message": message, "warnings": list(warnings), "metrics": metrics,
               "solver": task.solver, "timeout_s": task.timeout_s, "model_version": MODEL_VERSION}
     if rc.pump is not None:
         record["per_unit"] = batches.per_unit_bases(rc.pump)
@@ -118,8 +121,8 @@ def _record(task: RunTask, status: str, message: str, metrics: dict[str, Any]) -
 
 
 def _run(task: RunTask) -> tuple[batches.BatchEntry, Any]:
-    status, message, metrics, result = _simulate_case(task)
-    return (batches.BatchEntry(_record(task, status, message, metrics),
+    status, message, metrics, result, warnings = _simulate_case(task)
+    return (batches.BatchEntry(_record(task, status, message, metrics, warnings),
                                None if result is None else result.timeseries), result)
 
 
