@@ -40,10 +40,14 @@ def test_a_flow_mapping_without_repeats_still_loads(tmp_path):
 
 def test_a_pump_file_with_a_repeated_flow_key_is_a_parameter_error(tmp_path, reference_path):
     text = reference_path.read_text()
-    line = next(l for l in text.splitlines() if l.startswith("orifice: {"))
-    assert "discharge_coefficient" in line
+    # the shipped file writes one key a line (with its unit): its orifice section as a flow mapping
+    lines = text.splitlines()
+    start = lines.index("orifice:")
+    end = next(i for i in range(start + 1, len(lines)) if not lines[i].startswith("  "))
+    flow = "orifice: {" + ", ".join(ln.split("#")[0].strip() for ln in lines[start + 1:end]) + "}"
+    assert "discharge_coefficient" in flow
     path = tmp_path / "pump.yaml"
-    path.write_text(text.replace(line, line.replace("}", ", diameter: 0.003}"), 1))
+    path.write_text("\n".join(lines[:start] + [flow.replace("}", ", diameter: 0.003}")] + lines[end:]) + "\n")
     with pytest.raises(ParameterError, match=r"duplicate key 'diameter' at line \d+, columns \d+ and \d+"):
         load_pump(path)
 
