@@ -140,26 +140,29 @@ def _run_snippet(code: str, results: Path, title: str) -> dict:
 def test_readme_pandas_snippet_of_a_one_at_a_time_study(doe):
     folder = _tiny_study(doe, "springs", factors={"spool.spring_rate": {"scale": [0.5, 1, 2]},
                                                   "ring.spring_rate": {"scale": [0.5, 1, 2]}})
-    code = one_block(README, "python", "results/springs/runs.parquet")
-    ns = _run_snippet(code, folder.parent, "README.md (springs)")
-    runs, ts, one = ns["runs"], ns["ts"], ns["one"]
-    assert len(runs) == 5 and set(runs.status) == {"ok"}
-    # long format: every run's 101 output samples (10 s at 10 Hz)
-    assert len(ts) == 5 * 101 and ts.run_id.nunique() == 5
-    assert {"time_s", "gallery_pressure_pu"} <= set(one.columns)
-    assert len(one) == 101
+    for doc in (README, GUIDE):
+        code = one_block(doc, "python", "results/springs/runs.parquet")
+        ns = _run_snippet(code, folder.parent, f"{doc.name} (springs)")
+        runs, ts, one = ns["runs"], ns["ts"], ns["one"]
+        assert len(runs) == 5 and set(runs.status) == {"ok"}
+        # long format: every run's 101 output samples (10 s at 10 Hz)
+        assert len(ts) == 5 * 101 and ts.run_id.nunique() == 5
+        assert {"time_s", "gallery_pressure_pu"} <= set(one.columns)
+        assert len(one) == 101
 
 
 def test_readme_sensitivity_snippet(doe):
     factors = {"spool.spring_rate": {"scale_range": [0.9, 1.1]}, "ring.spring_rate": {"scale_range": [0.9, 1.1]}}
     folder = _tiny_study(doe, "sobol", factors=factors, design={"name": "saltelli", "samples": 16})
-    doe.cli("analyze", folder, "--no-timeseries", "--resamples", "20", rc=0, timeout=300)
-    code = one_block(README, "python", "results/sobol/sensitivity.parquet")
-    ns = _run_snippet(code, folder.parent, "README.md (sobol)")
-    st = ns["st"]
-    assert sorted(st.factor) == sorted(factors)   # one ST row per factor
-    assert ((st.conf_low <= st.value) & (st.value <= st.conf_high)).all()
-    assert len(ns["conv"]) > 0
+    doe.cli("analyze", folder, "--resamples", "20", rc=0, timeout=300)
+    for doc in (README, GUIDE):
+        code = one_block(doc, "python", "results/sobol/sensitivity.parquet")
+        ns = _run_snippet(code, folder.parent, f"{doc.name} (sobol)")
+        st = ns["st"]
+        assert sorted(st.factor) == sorted(factors)   # one ST row per factor
+        assert ((st.conf_low <= st.value) & (st.value <= st.conf_high)).all()
+        assert len(ns["conv"]) > 0
+    assert {"time_s", "signal", "factor", "index"} <= set(ns["over_time"].columns)   # the guide's time-resolved table
 
 
 def test_readme_params_command():
