@@ -237,3 +237,15 @@ def test_design_examples_are_valid_studies(doc, tmp_path):
         assert study.design == name and study.size >= 2, line
     assert names == {"one_at_a_time", "full_factorial", "latin_hypercube", "sobol", "halton", "morris",
                      "saltelli", "list", "csv"}
+
+
+def test_performance_tables_name_their_benchmark():
+    """Each measured section of docs/performance.md says which benchmark makes it, and the page
+    reads as a reference, not a lab notebook: no commit hashes, no days."""
+    text = (REPO / "docs" / "performance.md").read_text(encoding="utf-8")
+    sections = re.split(r"^## ", FENCE.sub("", text), flags=re.M)[1:]
+    measured = [s for s in sections if "|---" in s and not s.startswith("Accuracy")]
+    assert measured
+    assert [s.splitlines()[0] for s in measured if not re.search(r"benchmarks/\w+\.py", s)] == []
+    assert re.findall(r"\b(?=[0-9a-f]*[a-f])(?=[0-9a-f]*[0-9])[0-9a-f]{7,40}\b", text) == []
+    assert re.findall(r"(?i)\b(?:afternoon|evening|yesterday|today|this session|slow day)\b", text) == []
