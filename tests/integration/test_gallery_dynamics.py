@@ -236,7 +236,7 @@ BEFORE = {
                                  "ring_position_m": (0.0, 0.0007934035126240002, 0.001950319273923107),
                                  "spool_position_m": (0.0, 0.0008081455548325606, 0.000846305861870842)},
     # the reference solver's: regenerated at 545947d, where the plain-Python kernels took the products
-    # numba computes for squares and cubes (README, changelog; before: P_g 304200.1406149115 at row 120)
+    # numba computes for squares and cubes (CHANGELOG.md; before: P_g 304200.1406149115 at row 120)
     ("reference.yaml", "reference"): {"gallery_pressure_pa": (105384.60334913607, 304200.1406170575, 310366.2420758031),
                                       "ring_position_m": (0.0, 0.0007933827259547784, 0.0019503196794105142),
                                       "spool_position_m": (0.0, 0.0008081473949675691, 0.0008463057297994225)},

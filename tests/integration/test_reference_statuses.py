@@ -2,7 +2,7 @@
 pipeline (vdop-doe run).
 
 A run that fails numerically is a row with its status and message, NaN metrics and no time series,
-and the study exits 1 (README, "What you get from a study").  Expected values: the statuses and
+and the study exits 1 (docs/guide.md, "Commands").  Expected values: the statuses and
 messages model/solver.py defines, and the fast solver on the same input (an independent
 implementation that reports the same failure).
 """
