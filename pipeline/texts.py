@@ -25,6 +25,7 @@ SHOW_SUMMARY_ROWS = 10  # the first rows a summary shows
 # the statuses a run may have (model.stops.Status, and a combination the parameter checks refuse)
 STATUSES = tuple(s.label for s in Status) + ("invalid",)
 WARNINGS_FILTER = "warnings"   # --status warnings: the runs with warnings, whatever their status
+_SORT_EXAMPLES = ("regulated_pressure_bar", "max_gallery_pressure_bar", "wall_time_s")
 
 
 class ShowError(ValueError):
@@ -51,6 +52,9 @@ def show_text(table: pd.DataFrame, *, all_columns: bool = False, all_runs: bool 
     shown = table if head is None else table.head(head)
     if head is None and status is None and not all_rows and len(table) > SHOW_MAX_ROWS:
         return _summary(table, _columns(table.head(SHOW_SUMMARY_ROWS), all_columns, all_runs), total, folder)
+    if shown.empty and total:
+        return f"no run {'with warnings' if status == WARNINGS_FILTER else f'with status {status}'} (of {total})" \
+            if status is not None else f"no run shown (of {total})"
     return _render(_columns(shown, all_columns, all_runs))
 
 
@@ -86,7 +90,7 @@ def _sorted(table: pd.DataFrame, sort: str) -> pd.DataFrame:
     if column not in table.columns:
         shown = [*table.columns, *(c.removesuffix("_pa") + "_bar" for c in table.columns if c.endswith("_pa"))]
         raise ShowError(f"--sort: got {sort!r}; allowed: a column of the table (-COL: descending), e.g. "
-                        f"{', '.join(c for c in SHOW_COLUMNS[2:6] if c in table.columns)}" + did_you_mean(name, shown))
+                        f"{', '.join(c for c in _SORT_EXAMPLES if c in shown)}" + did_you_mean(name, shown))
     return table.sort_values(column, ascending=not descending, na_position="last", kind="stable")
 
 

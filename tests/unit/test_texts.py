@@ -14,7 +14,8 @@ def _table():
 
 def test_show_converts_pressures_to_bar_and_keeps_si_with_all():
     lines = texts.show_text(_table()).splitlines()
-    assert lines[0].split() == ["label", "status", "regulated_pressure_bar"]
+    # a table without the warning columns (runs.parquet from before them) shows 0 / "" there
+    assert lines[0].split() == ["label", "status", "n_warnings", "warnings", "regulated_pressure_bar"]
     assert [float(line.split()[-1]) for line in lines[1:]] == [3.5, 4.25]
     full = texts.show_text(_table(), all_columns=True).splitlines()
     assert "regulated_pressure_pa" in full[0].split() and "solver_steps" in full[0].split()
