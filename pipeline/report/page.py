@@ -237,9 +237,9 @@ def _sensitivity(study: rdata.StudyData, analyze: bool, notes: list[str]) -> lis
     out: list = [f'<p class="note">{html.escape(method)}: {html.escape(dropped)}</p>'] if dropped else []
     if metrics:
         out.append(figs.index_bars("fig-indices", indices, metrics, BAR_INDICES[method],
-                                   f"{method}{f' ({dropped})' if dropped else ''}: {', '.join(BAR_INDICES[method])} "
-                                   "of each factor on the key metrics with their bootstrap confidence intervals "
-                                   "(none for level designs)."))
+                                   f"{method}: {', '.join(BAR_INDICES[method])} of each factor on the key metrics "
+                                   "with their bootstrap confidence intervals (none for level designs)."
+                                   + (f" {dropped}." if dropped else "")))
     out.append(figs.index_heatmap("fig-heatmap", _normalised(indices, method), headline,
                                   f"{headline} of every analysed metric (rows) and factor (columns)"
                                   + (", mu* divided by the largest mu* of its metric" if method == "morris" else "")
