@@ -54,7 +54,7 @@ from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from functools import partial
 from pathlib import Path
-from typing import Any, Callable, Mapping
+from typing import Any, Callable, Mapping, TextIO
 
 import numpy as np
 import pandas as pd
@@ -66,6 +66,7 @@ from model.profiles import ProfileError, SteadySpeeds, profile_from_dict
 from model.system import OUTPUT_UNITS
 
 from . import store
+from .progress import FitProgress, compile_note
 from .study import (MEASURED_COLUMNS, SAFE_NAME, ScalarChecks, Study, StudyError, _is_number, _resolve,
                     read_study_yaml)
 
@@ -523,8 +524,10 @@ class Evaluator:
     asked for again (here, or by a later invocation) reuses its finished run.
     """
 
-    def __init__(self, cal: Calibration, root: Path, *, jobs: int | None = None, backend: str | None = None):
-        self.cal, self.root = cal, root
+    def __init__(self, cal: Calibration, root: Path, *, jobs: int | None = None, backend: str | None = None,
+                 progress: FitProgress | None = None):
+        self.cal, self.root, self.progress = cal, root, progress
+        self.best_cost = math.inf           # the least cost of any point evaluated
         self.jobs = cal.jobs if jobs is None else jobs
         self.backend = backend or ("inline" if self.jobs == 1 else "loky")
         self.cache: dict[tuple[float, ...], dict[str, float]] = {}
@@ -589,6 +592,9 @@ class Evaluator:
                     out[t.name] = out[t.name] / den if np.isfinite(den) and den != 0 else math.nan
             self.cache[p] = out
             self.evaluations += 1
+            self.best_cost = min(self.best_cost, 0.5 * float(np.sum(_residual_vector(self.cal.targets, out) ** 2)))
+        if self.progress is not None:
+            self.progress.update(self.evaluations, self.runs_executed, self.best_cost)
 
     def _study(self, scenario: str) -> Study:
         spec = self.cal.scenarios[scenario]
@@ -624,6 +630,8 @@ class Evaluator:
                 runs = BACKENDS[self.backend](tasks, self.jobs)
                 for _ in runs:
                     self.runs_executed += 1
+                    if self.progress is not None:
+                        self.progress.update(self.evaluations, self.runs_executed, self.best_cost)
                 records = store.trusted_records(layout, [rc.run_id for rc in batch])
         out = {}
         for label in cases:
@@ -740,16 +748,30 @@ def _start_points(cal: Calibration) -> list[tuple[str, tuple[float, ...]]]:
     return out
 
 
-def calibrate(cal: Calibration, root: Path, *, jobs: int | None = None, backend: str | None = None) -> FitResult:
-    """Fit ``cal.parameters`` to ``cal.targets``; runs under ``root`` (``results/<name>/``)."""
+def calibrate(cal: Calibration, root: Path, *, jobs: int | None = None, backend: str | None = None,
+              progress: TextIO | None = None) -> FitResult:
+    """Fit ``cal.parameters`` to ``cal.targets``; runs under ``root`` (``results/<name>/``).
+    ``progress``: a stream for the evaluations, runs and best cost as the fit goes
+    (:class:`pipeline.progress.FitProgress`), and the cold-cache note before the first runs."""
     t0 = time.perf_counter()
-    ev = Evaluator(cal, root, jobs=jobs, backend=backend)
+    meter = FitProgress(cal.name, progress) if progress is not None else None
+    ev = Evaluator(cal, root, jobs=jobs, backend=backend, progress=meter)
     starts = _start_points(cal)
-    ev.quantities([u for _, u in starts])          # every start's first evaluation in one batch
+    note = compile_note(cal.solver) if meter else None
+    if note:
+        meter.note(note)
     try:
-        return _fit(cal, ev, starts, t0)
+        ev.quantities([u for _, u in starts])          # every start's first evaluation in one batch
+        try:
+            result = _fit(cal, ev, starts, t0)
+        finally:
+            ev.write_tables()
+        if meter:
+            meter.update(ev.evaluations, ev.runs_executed, ev.best_cost, final=True)
+        return result
     finally:
-        ev.write_tables()
+        if meter:
+            meter.close()       # the terminal's bar ends whatever happened
 
 
 def _fit(cal: Calibration, ev: Evaluator, starts, t0: float) -> FitResult:

@@ -223,7 +223,8 @@ def run(
     study_file: StudyFile,
     jobs: Annotated[Optional[int], typer.Option("--jobs", "-j", help="Parallel workers (default: the study's jobs; -1 all cores).")] = None,
     out: Annotated[Optional[str], typer.Option("--out", help="Results root instead of ./results; with --backend dask also a URL the workers write into: file:///shared/path or s3://bucket/prefix.")] = None,
-    force: Annotated[bool, typer.Option("--force", help="Run every run again, even finished ones; also lets another study file of the same name write into its folder.")] = False,
+    force: Annotated[bool, typer.Option("--force", help="Let another study file of the same name write into its folder (the runs both share are kept, not run again; the others move to archive/).")] = False,
+    rerun_all: Annotated[bool, typer.Option("--rerun-all", help="Compute every run again, finished ones too; each new result replaces the stored one once it is stored (an interrupted rerun keeps the rest).")] = False,
     rerun_failed: Annotated[bool, typer.Option("--rerun-failed", help="Run failed runs again.")] = False,
     no_rrd: Annotated[bool, typer.Option("--no-rrd", help="Write no Rerun recordings.")] = False,
     rrd_per_run: Annotated[bool, typer.Option("--rrd-per-run", help="One .rrd per run even for > 50 runs.")] = False,
@@ -268,11 +269,11 @@ def run(
         if layout is None:      # --out s3://bucket/prefix: the workers put the runs into the object store
             _collect_from_now()
             outcome = run_study_objectstore(study, store_url, jobs=jobs, scheduler=scheduler, force=force,
-                                            rerun_failed=rerun_failed, argv=sys.argv)
+                                            rerun_all=rerun_all, rerun_failed=rerun_failed, argv=sys.argv)
         else:
             outcome = run_checked(study, layout, overridden=bool(set_), jobs=jobs, force=force,
-                                  rerun_failed=rerun_failed, backend=backend.value, recordings=not no_rrd,
-                                  rrd_per_run=rrd_per_run or None,
+                                  rerun_all=rerun_all, rerun_failed=rerun_failed, backend=backend.value,
+                                  recordings=not no_rrd, rrd_per_run=rrd_per_run or None,
                                   overview=OverviewOptions(max_runs=rrd_max_runs, decimate_to=rrd_decimate),
                                   argv=sys.argv, scheduler=scheduler, workers_write=workers_write,
                                   on_start=_collect_from_now)
@@ -440,7 +441,7 @@ def calibrate(
     except PathError as err:
         raise _fail(f"{calibration_file}: {err}") from None
     try:
-        result = cal_mod.calibrate(cal, root, jobs=jobs)
+        result = cal_mod.calibrate(cal, root, jobs=jobs, progress=sys.stderr)
     except LockError as err:
         raise _fail(str(err)) from None
     except KeyboardInterrupt:
@@ -491,11 +492,12 @@ def report(
 ) -> None:
     """One self-contained HTML page of a study (report.html in its folder): traces against speed or
     time, sensitivity, the design-space map, the base pump's steady curves and the runs table."""
+    from .analysis import AnalysisError
     from .report import build_report
 
     try:
         path = build_report(folder, analyze=not no_analyze, out=out)
-    except (FileNotFoundError, PathError) as err:
+    except (FileNotFoundError, PathError, AnalysisError) as err:
         raise _fail(str(err)) from None
     typer.echo(f"report: {path}")
     if open_:

@@ -316,31 +316,34 @@ def _split_object(target: ObjectStore, src: str, dst: str, name: str, moving: se
 def _archive_and_restore(target: ObjectStore, current: set[str]) -> tuple[int, int]:
     """Runs no longer in the design move to archive/, archived runs of the design move back
     (batch objects with runs of both kinds are split); nothing is deleted.  Per-run objects of
-    earlier versions are moved to archive/ by name."""
-    archived = restored = 0
+    earlier versions are moved to archive/ by name.  Counts are of runs, each once (a run stored
+    twice -- rerun, its older copy kept in another object -- moves in two objects)."""
+    archived: set[str] = set()
+    restored: set[str] = set()
     for sub, suffix in (("records", ".json"), ("timeseries", ".parquet")):
         for name in target.sizes(sub):
             run_id = name.removesuffix(suffix)
             if name.endswith(suffix) and store._RUN_ID.match(run_id):      # earlier versions': never resumed
                 target.move(f"{sub}/{name}", f"archive/{sub}/{name}")
-                archived += sub == "records"
+                archived.add(run_id)
     for name, (_, records) in _batch_index(target, "timeseries").items():
         leaving = {r["run_id"] for r in records} - current
-        if leaving:
-            archived += _split_object(target, "timeseries", "archive/timeseries", name, leaving)
+        if leaving and _split_object(target, "timeseries", "archive/timeseries", name, leaving):
+            archived |= leaving
     target.invalidate()
     have = set(_trusted(target, sorted(current)))
     for name, (_, records) in _batch_index(target, "archive/timeseries").items():
         coming = {r["run_id"] for r in records} & current - have
-        if coming:
-            restored += _split_object(target, "archive/timeseries", "timeseries", name, coming)
+        if coming and _split_object(target, "archive/timeseries", "timeseries", name, coming):
+            restored |= coming
             have |= coming
     target.invalidate()
-    return archived, restored
+    return len(archived), len(restored)
 
 
 def run_study_objectstore(study: Any, url: str, *, jobs: int | None = None, scheduler: str | None = None,
-                          force: bool = False, rerun_failed: bool = False, progress: TextIO | None = sys.stderr,
+                          force: bool = False, rerun_all: bool = False, rerun_failed: bool = False,
+                          progress: TextIO | None = sys.stderr,
                           argv: list[str] | None = None) -> Any:
     """:func:`pipeline.runner.run_study` into an object store: the study's folder is
     ``url/<name>``, the workers put the runs there, this process puts design.parquet, runs.parquet
@@ -367,19 +370,20 @@ def run_study_objectstore(study: Any, url: str, *, jobs: int | None = None, sche
     source = ((previous or {}).get("study") or {}).get("source")
     if source and source != str(study.source) and not force:
         raise store.OtherStudyError(f"{target.url} holds the runs of another study file, {source}; allowed: --force "
-                                    f"to write {study.source} into it, or another name or --out")
+                                    f"to write {study.source} into it (the runs both share are kept), or another "
+                                    "name or --out")
     current = {rc.run_id for rc in cases}
     archived, restored = _archive_and_restore(target, current)
     target.put("design.parquet", _table_bytes(design_table(all_cases)))
     records = _trusted(target, [rc.run_id for rc in cases])
-    todo = plan(cases, records, force=force, rerun_failed=rerun_failed, timeout_s=study.timeout_s)
+    todo = plan(cases, records, rerun_all=rerun_all, rerun_failed=rerun_failed, timeout_s=study.timeout_s)
     scenario = study.simulation_scenario()
     tasks = [RunTask(rc, scenario, study.solver, study.solver_options, study.timeout_s, study.measured, layout,
                      False, None if scheduler else os.getpid(), installed_versions(), target.url) for rc in todo]
     workers = workers_for(jobs, len(tasks))
     outcome = runner.StudyOutcome(len(cases), 0, len(cases) - len(todo), pd.DataFrame(), 0.0,
                                   duplicates=len(all_cases) - len(cases), archived=archived, restored=restored)
-    meter = Progress(study.name, len(cases), outcome.skipped, progress) if progress else None
+    meter = Progress(study.name, len(cases), outcome.skipped, progress, workers=workers) if progress else None
     manifest = build_manifest(study, layout, started_at, argv, "dask", workers)
     manifest["execution"].update(scheduler=scheduler or "local", workers_write=True, store=target.url)
     manifest["layout"] = {k: v for k, v in manifest["layout"].items() if k not in ("recordings", "study_recording")}
@@ -396,6 +400,8 @@ def run_study_objectstore(study: Any, url: str, *, jobs: int | None = None, sche
     except KeyboardInterrupt:
         outcome.interrupted = True
     finally:
+        if meter:
+            meter.close()       # the terminal's progress bar ends here, whatever happened
         base = {f.key: f.base for f in study.factors}
         for rc in cases:
             for key in rc.case.values:

@@ -31,7 +31,7 @@ from .backends import Prestart, outcomes, workers_start
 from .designs import RunCase
 from .manifest import build_manifest, utc_now
 from .planning import design_table, plan, probably_complete, unique_cases, workers_for
-from .progress import Progress
+from .progress import Progress, compile_note
 from .store import StudyLayout
 from .study import Study, check_runs
 from .worker import RunTask, installed_versions
@@ -80,13 +80,18 @@ class StudyOutcome:
 
 
 def run_study(study: Study, layout: StudyLayout, *, jobs: int | None = None, force: bool = False,
-              rerun_failed: bool = False, backend: str = "loky", recordings: bool = True,
+              rerun_all: bool = False, rerun_failed: bool = False, backend: str = "loky", recordings: bool = True,
               rrd_per_run: bool | None = None, overview: OverviewOptions | None = None,
               progress: TextIO | None = sys.stderr, argv: list[str] | None = None,
               prestart: Prestart | None = None, scheduler: str | None = None,
               workers_write: bool = False, on_start: Callable[[], None] | None = None) -> StudyOutcome:
     """Execute the runs of ``study`` that are not done and rebuild its results folder.
 
+    ``force`` lets another study file of the same name write into the folder (its runs that are
+    the same runs -- the same run ids -- are kept and not run again, the others archived);
+    ``rerun_all`` computes every run of the design again, finished ones too: a run's new result
+    replaces its stored one once it is stored (an interrupted rerun keeps the rest as they were);
+    ``rerun_failed`` runs the failed ones again.
     ``recordings`` False skips every .rrd; ``rrd_per_run`` None follows the study (default: per-run
     recordings when the study has <= RRD_PER_RUN_MAX runs); ``overview`` limits study.rrd;
     ``prestart`` the study's worker pool, started earlier (:class:`pipeline.backends.Prestart`;
@@ -115,7 +120,7 @@ def run_study(study: Study, layout: StudyLayout, *, jobs: int | None = None, for
         store.write_table(layout.design_parquet, design_table(all_cases))
         store.prune_superseded(layout)                     # a rerun's older copy, left by a kill
         records = store.trusted_records(layout, [rc.run_id for rc in cases], set_aside=True)
-        todo = plan(cases, records, force=force, rerun_failed=rerun_failed, timeout_s=study.timeout_s)
+        todo = plan(cases, records, rerun_all=rerun_all, rerun_failed=rerun_failed, timeout_s=study.timeout_s)
         scenario = study.simulation_scenario()
         dask = backend == "dask"
         owner = None if scheduler else os.getpid()      # a remote worker cannot watch this process
@@ -125,7 +130,7 @@ def run_study(study: Study, layout: StudyLayout, *, jobs: int | None = None, for
         jobs = workers_for(jobs, len(tasks))           # no idle workers: at most one per run
         outcome = StudyOutcome(len(cases), 0, len(cases) - len(todo), pd.DataFrame(), 0.0,
                                duplicates=len(all_cases) - len(cases), archived=archived, restored=restored)
-        meter = Progress(study.name, len(cases), outcome.skipped, progress) if progress else None
+        meter = Progress(study.name, len(cases), outcome.skipped, progress, workers=jobs) if progress else None
         manifest = build_manifest(study, layout, started_at, argv, backend, jobs)
         if dask:
             manifest["execution"].update(scheduler=scheduler or "local", workers_write=workers_write)
@@ -137,6 +142,11 @@ def run_study(study: Study, layout: StudyLayout, *, jobs: int | None = None, for
         outcome.foreign = len(store.foreign_files(layout))
         store.write_manifest(layout, {**manifest, "complete": False})
         complete = False
+        # a cold numba cache: the workers' first runs compile the solver (the cluster's workers
+        # have caches of their own); said before the wait, not after it
+        note = compile_note(study.solver) if meter and tasks and not dask else None
+        if note:
+            meter.note(note)
         if on_start is not None:
             on_start()
         try:
@@ -148,6 +158,8 @@ def run_study(study: Study, layout: StudyLayout, *, jobs: int | None = None, for
         except KeyboardInterrupt:
             outcome.interrupted = True
         finally:
+            if meter:
+                meter.close()
             if prestart is not None:        # no worker stores a run once runs.parquet is being rebuilt
                 prestart.close()
             stored = _finish(study, layout, cases, outcome, complete, manifest, t0)
@@ -157,7 +169,7 @@ def run_study(study: Study, layout: StudyLayout, *, jobs: int | None = None, for
 
 
 def run_checked(study: Study, layout: StudyLayout, *, overridden: bool = False, jobs: int | None = None,
-                force: bool = False, rerun_failed: bool = False, backend: str = "loky",
+                force: bool = False, rerun_all: bool = False, rerun_failed: bool = False, backend: str = "loky",
                 **options: Any) -> StudyOutcome:
     """:func:`run_study` of a study loaded without its design check (``load_study(...,
     expand=False)``, as ``vdop-doe run`` loads it).
@@ -165,15 +177,16 @@ def run_checked(study: Study, layout: StudyLayout, *, overridden: bool = False, 
     The workers start now and warm up while the design is checked (:func:`pipeline.study.check_runs`,
     which raises :class:`pipeline.study.StudyError`), expanded and planned, unless this very study
     finished last time (then there is most likely nothing to run); ``overridden`` (``--set`` was
-    given), ``force`` and ``rerun_failed`` start them in any case.  They are closed whatever
+    given), ``force``, ``rerun_all`` and ``rerun_failed`` start them in any case.  They are closed whatever
     happens.  ``options`` are the other keywords of :func:`run_study`.
     """
-    done_before = not (force or rerun_failed or overridden) and probably_complete(study, layout)
+    done_before = not (force or rerun_all or rerun_failed or overridden) and probably_complete(study, layout)
     workers = workers_for(jobs if jobs is not None else study.jobs, study.size)      # none idle
     prestart = None if done_before else Prestart(study, workers, backend)
     try:
         check_runs(study)
-        return run_study(study, layout, jobs=jobs, force=force, rerun_failed=rerun_failed, backend=backend,
+        return run_study(study, layout, jobs=jobs, force=force, rerun_all=rerun_all, rerun_failed=rerun_failed,
+                         backend=backend,
                          prestart=prestart, **options)
     finally:
         if prestart is not None:
@@ -233,12 +246,14 @@ def warning_counts(table: pd.DataFrame) -> dict[str, int]:
 
 def _check_same_study(study: Study, layout: StudyLayout, previous: dict[str, Any] | None, force: bool) -> None:
     """A results folder belongs to one study file: another file of the same ``name`` is refused
-    unless ``force`` (editing the file, or ``--set``, is the same study: its old runs are archived)."""
+    unless ``force`` (editing the file, or ``--set``, is the same study: its old runs are archived).
+    ``force`` recomputes nothing: the runs both files share are the same runs and stay."""
     source = ((previous or {}).get("study") or {}).get("source")
     if source and source != str(study.source) and not force:
         raise store.OtherStudyError(
             f"{layout.root} holds the runs of another study file, {source}; allowed: --force to write "
-            f"{study.source} into it (its runs are kept in archive/), or another name or --out")
+            f"{study.source} into it (the runs both share are kept, the others moved to archive/), or another "
+            "name or --out")
 
 
 def _finish(study: Study, layout: StudyLayout, cases: list[RunCase], outcome: StudyOutcome, complete: bool,
