@@ -18,16 +18,16 @@ from .study import Study
 __all__ = ["design_table", "plan", "probably_complete", "run_matrix", "unique_cases", "workers_for"]
 
 
-def plan(run_cases: list[RunCase], records: dict[str, dict], *, force: bool = False, rerun_failed: bool = False,
+def plan(run_cases: list[RunCase], records: dict[str, dict], *, rerun_all: bool = False, rerun_failed: bool = False,
          timeout_s: float | None = None) -> list[RunCase]:
-    """The runs to execute now: missing ones, all with ``force``, failed ones with ``rerun_failed``.
+    """The runs to execute now: missing ones, all with ``rerun_all``, failed ones with ``rerun_failed``.
 
     A run that timed out is also run again when the timeout is now longer than it had.
     """
     todo = []
     for rc in run_cases:
         record = records.get(rc.run_id)
-        if force or record is None:
+        if rerun_all or record is None:
             todo.append(rc)
         elif record["status"] != "ok" and rerun_failed:
             todo.append(rc)

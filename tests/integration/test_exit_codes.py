@@ -61,14 +61,14 @@ def test_a_read_only_results_folder_is_exit_3(doe):
     run = f"{sys.executable} -m pipeline.cli run {study} --no-rrd --out {out}"
     if os.geteuid() == 0:
         script = (f"mount -t tmpfs -o size=16m tmpfs {out} && {run} >/dev/null 2>&1 && "
-                  f"mount -o remount,ro {out} && {run} --force")
+                  f"mount -o remount,ro {out} && {run} --rerun-all")
         done = subprocess.run(["unshare", "-m", "sh", "-c", script], capture_output=True, text=True,
                               timeout=120, env=doe.cli_env(), cwd=doe.tmp_path)
     else:
         subprocess.run(run.split(), check=True, capture_output=True, env=doe.cli_env(), cwd=doe.tmp_path)
         for path in [out, *out.rglob("*")]:
             path.chmod(0o555 if path.is_dir() else 0o444)
-        done = subprocess.run([*run.split(), "--force"], capture_output=True, text=True, timeout=120,
+        done = subprocess.run([*run.split(), "--rerun-all"], capture_output=True, text=True, timeout=120,
                               env=doe.cli_env(), cwd=doe.tmp_path)
         for path in [out, *out.rglob("*")]:
             path.chmod(0o755)

@@ -149,11 +149,11 @@ def test_leftovers_of_a_killed_writer_are_not_trusted(doe):
     assert not list(layout.timeseries_dir.glob(".*"))
 
 
-def test_force_reruns_everything_and_rerun_failed_only_failures(doe):
+def test_rerun_all_reruns_everything_and_rerun_failed_only_failures(doe):
     path = doe.write_study(factors=None, design={"name": "list", "cases": [
         {"label": "ok", "spool.spring_rate": 4000.0}, {"label": "bad", "geometry.max_eccentricity": 0.0045}]})
     run = ("run", path, "--no-rrd", "--out", doe.tmp_path / "results")
     assert "2 run now" in doe.invoke(*run, rc=1).stdout
     assert "0 run now, 2 already done" in doe.invoke(*run, rc=1).stdout
     assert "1 run now, 1 already done" in doe.invoke(*run, "--rerun-failed", rc=1).stdout
-    assert "2 run now, 0 already done" in doe.invoke(*run, "--force", rc=1).stdout
+    assert "2 run now, 0 already done" in doe.invoke(*run, "--rerun-all", rc=1).stdout

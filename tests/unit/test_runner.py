@@ -90,7 +90,7 @@ def test_plan_skips_done_runs_unless_told():
     assert ids(plan(rcs, records, timeout_s=1.0)) == ["id3"]
     assert ids(plan(rcs, records, timeout_s=5.0)) == ["id2", "id3"]       # a longer limit retries a timeout
     assert ids(plan(rcs, records, rerun_failed=True, timeout_s=1.0)) == ["id1", "id2", "id3"]
-    assert ids(plan(rcs, records, force=True)) == ["id0", "id1", "id2", "id3"]
+    assert ids(plan(rcs, records, rerun_all=True)) == ["id0", "id1", "id2", "id3"]
 
 
 def test_progress_lines_without_a_tty():
@@ -154,7 +154,7 @@ def test_another_study_file_of_the_same_name_is_refused_unless_forced(doe, small
     other = load_study(doe.write_study("other.yaml"))
     with pytest.raises(store.OtherStudyError, match="another study file"):
         run_study(other, layout, recordings=False, progress=None)
-    assert run_study(other, layout, force=True, recordings=False, progress=None).executed == 3
+    assert run_study(other, layout, force=True, recordings=False, progress=None).executed == 0   # the same runs
 
 
 def test_measured_trace_gives_error_metrics(doe, small):
