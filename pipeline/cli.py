@@ -87,7 +87,10 @@ class _Commands(TyperGroup):
             typer.echo("aborted", err=True)
             code = EXIT_FAILED_RUNS
         except SystemExit as err:       # rich's and typer's end for a closed stdout: exit 1
-            code = usage.quiet_closed_pipes() if err.code == 1 and watch.pipe_closed() else err.code
+            if err.code == 1 and watch.pipe_closed():
+                usage.quiet_closed_pipes()
+                err.code = usage.EXIT_BROKEN_PIPE
+            code = err.code
         sys.exit(code if isinstance(code, int) else EXIT_OK)
 
     def invoke(self, ctx):
@@ -98,8 +101,11 @@ class _Commands(TyperGroup):
         except KeyboardInterrupt:
             typer.echo("interrupted", err=True)
             raise typer.Exit(EXIT_TERMINATED if _TERMINATED else EXIT_INTERRUPTED) from None
-        except BrokenPipeError:      # stdout's (or stderr's) reader is gone (`| head`): end quietly
-            raise typer.Exit(usage.quiet_closed_pipes()) from None
+        except BrokenPipeError as err:
+            if usage.quiet_closed_pipes():      # stdout's (or stderr's) reader is gone (`| head`): end quietly
+                raise typer.Exit(usage.EXIT_BROKEN_PIPE) from None
+            typer.echo(f"error: {_os_error(err)}", err=True)       # another pipe or socket
+            raise typer.Exit(EXIT_ENVIRONMENT) from None
         except CorruptFileError as err:
             typer.echo(f"error: {err}", err=True)
             raise typer.Exit(EXIT_ENVIRONMENT) from None

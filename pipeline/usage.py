@@ -144,22 +144,22 @@ def _closed_pipe(fd: int) -> bool:
         return False
 
 
-def quiet_closed_pipes() -> int:
+def quiet_closed_pipes() -> bool:
     """Point stdout and stderr, where their reader has gone, at the null device, so that nothing
-    more written there (nor the interpreter's last flush) fails; returns :data:`EXIT_BROKEN_PIPE`."""
-    for stream, fd in ((sys.stdout, 1), (sys.stderr, 2)):
-        if _closed_pipe(fd):
-            null = os.open(os.devnull, os.O_WRONLY)
-            try:
-                try:
-                    if stream is not None:
-                        stream.flush()
-                except (BrokenPipeError, ValueError):
-                    pass
-                os.dup2(null, fd)
-            finally:
-                os.close(null)
-    return EXIT_BROKEN_PIPE
+    more written there (nor the interpreter's last flush) fails; returns whether either had gone."""
+    closed = [(stream, fd) for stream, fd in ((sys.stdout, 1), (sys.stderr, 2)) if _closed_pipe(fd)]
+    for stream, fd in closed:
+        null = os.open(os.devnull, os.O_WRONLY)
+        try:
+            os.dup2(null, fd)
+        finally:
+            os.close(null)
+        try:
+            if stream is not None:
+                stream.flush()          # what was buffered for the gone reader goes to the null device
+        except (OSError, ValueError):
+            pass
+    return bool(closed)
 
 
 class StdoutWatch:
