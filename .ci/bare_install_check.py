@@ -183,8 +183,7 @@ def study(root: Path) -> list[str]:
 
     with tempfile.TemporaryDirectory(prefix="vdop-bare-") as tmp:
         shutil.copytree(root / "configs", Path(tmp) / "configs")
-        env = {**os.environ, "PYTHONWARNINGS": "default"}
-        done = subprocess.run([*_command_line(), "run", "configs/springs.yaml"], cwd=tmp, env=env,
+        done = subprocess.run([*_command_line(), "run", "configs/springs.yaml"], cwd=tmp,
                               capture_output=True, text=True, timeout=1200)
         folder = Path(tmp) / "results" / "springs"
         if done.returncode != 0:
