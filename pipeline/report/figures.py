@@ -25,7 +25,7 @@ from ..recording import display_unit, nan_percentiles
 
 __all__ = ["Figure", "overlay", "bands", "index_bars", "index_heatmap", "convergence", "time_resolved",
            "scatter_matrix", "design_space", "steady_curves", "PANELS", "factor_label", "log_axis",
-           "with_data", "LOG_RATIO"]
+           "with_data", "axis_exponent", "LOG_RATIO"]
 
 # (column, axis label, display scale): the thesis' Figs 3.2-3.5 and 3.11-3.14 quantities
 PANELS = (("gallery_pressure_pa", "gallery pressure [bar]", 1e-5),
@@ -93,13 +93,31 @@ def _unit_text(unit: str) -> str:
     return re.sub(r"(?<=[A-Za-z])[23]", lambda m: "²" if m.group() == "2" else "³", unit)
 
 
-def factor_label(key: str) -> str:
+_SUPERSCRIPT = str.maketrans("-0123456789", "⁻⁰¹²³⁴⁵⁶⁷⁸⁹")
+
+
+def factor_label(key: str, exponent: int = 0) -> str:
     """The axis label of a factor: its dotted key and its SI unit, ``spool.spring_rate [N/m]``
-    (``[-]`` dimensionless; the bare key where :func:`model.params.unit_of` does not know it)."""
+    (``[-]`` dimensionless; the bare key where :func:`model.params.unit_of` does not know it);
+    ``exponent`` n: the ticks are in 10^n of the unit, ``spool.precompression [10⁻³ m]``."""
     unit = unit_of(key)
+    power = f"10{str(exponent).translate(_SUPERSCRIPT)}" if exponent else ""
     if unit is None:
-        return key
-    return f"{key} [{_unit_text(unit) or '-'}]"
+        return f"{key} [{power}]" if power else key
+    text = _unit_text(unit)
+    return f"{key} [{' '.join(p for p in (power, text) if p) or '-'}]"
+
+
+def axis_exponent(values) -> int:
+    """The power of ten (a multiple of 3) a linear axis' ticks are given in: 0 while the largest
+    value |v| is within 0.01..10 000 (plain ticks read well), else the engineering exponent of it
+    (2e-3 m -> -3: ticks 2.0, 2.5 in 10⁻³ m -- not "0.0025", nor "2.5m", which reads as metres)."""
+    v = np.abs(np.asarray(values, dtype=np.float64))
+    v = v[np.isfinite(v)]
+    top = v.max() if v.size else 0.0
+    if top == 0.0 or 1e-2 <= top < 1e4:
+        return 0
+    return 3 * math.floor(math.log10(top) / 3)
 
 
 def log_axis(values) -> bool:
@@ -214,9 +232,21 @@ def bands(fig_id: str, title: str, x: np.ndarray, mats: dict[str, np.ndarray], b
 # -------------------------------------------------------------------- sensitivity
 
 
+# SI suffixes of metrics that the recordings' display units do not convert (drawn as stored)
+SI_SUFFIXES = {"_j": "J", "_hz": "Hz", "_ratio": "-"}
+
+
 def _metric_label(metric: str) -> str:
+    """'regulated_pressure [bar]', 'energy_saved [J]', 'least_damped_damping_ratio [-]'."""
+    if metric == "oscillating":
+        return "oscillating [probability]"
     name, unit, _ = display_unit(metric)
-    return "oscillating [probability]" if metric == "oscillating" else (f"{name} [{unit}]" if unit else metric)
+    if unit:
+        return f"{name} [{unit}]"
+    for suffix, si in SI_SUFFIXES.items():
+        if metric.endswith(suffix) and len(metric) > len(suffix):
+            return f"{metric if si == '-' else metric[: -len(suffix)]} [{si}]"
+    return metric
 
 
 def index_bars(fig_id: str, table: pd.DataFrame, metrics: list[str], indices: list[str], caption: str) -> Figure:
@@ -333,6 +363,8 @@ def design_space(runs: pd.DataFrame, factors: list[str], metrics: list[str], cap
     A metric no run has a value of gets no row (:func:`with_data`); each factor's axis is labelled
     with its unit and logarithmic where it spans a decade (:func:`log_axis`); the legend sits above
     the panels, outside every axes, so it hides no point."""
+    from matplotlib.ticker import FuncFormatter, MaxNLocator
+
     left_out = [m for m in metrics if m not in with_data(runs, metrics)]
     metrics = [m for m in metrics if m not in left_out]
     if left_out:
@@ -355,6 +387,7 @@ def design_space(runs: pd.DataFrame, factors: list[str], metrics: list[str], cap
         caption += f" {int(drawn[regulating].sum())} of the {len(regulating)} regulating runs are drawn."
     data = []
     logs = {f: log_axis(runs[f].to_numpy(dtype=float)) for f in factors}
+    exponents = {f: 0 if logs[f] else axis_exponent(runs[f].to_numpy(dtype=float)) for f in factors}
     for i, metric in enumerate(metrics):
         _, unit, scale = display_unit(metric)
         y = runs[metric].astype("float64").to_numpy() * scale
@@ -376,8 +409,12 @@ def design_space(runs: pd.DataFrame, factors: list[str], metrics: list[str], cap
                            alpha=0.8, linewidths=1)
             if logs[factor]:
                 ax.set_xscale("log")
+            else:           # few ticks, in 10^n of the unit: 0.0012-like labels run into each other
+                ax.xaxis.set_major_locator(MaxNLocator(nbins=4))
+                if exponents[factor]:
+                    ax.xaxis.set_major_formatter(FuncFormatter(lambda v, _, n=exponents[factor]: f"{v / 10.0 ** n:g}"))
             if i == len(metrics) - 1:
-                ax.set_xlabel(factor_label(factor), fontsize=7)
+                ax.set_xlabel(factor_label(factor, exponents[factor]), fontsize=7)
             if j == 0:
                 ax.set_ylabel(_metric_label(metric), fontsize=7)
             ax.tick_params(labelsize=6)

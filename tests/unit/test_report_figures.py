@@ -8,6 +8,8 @@ checked on a 3-run study with the runs' warnings and the analysis' dropped runs 
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -94,6 +96,24 @@ def test_the_map_factor_axes_are_labelled_with_their_units():
     fig, _, _ = figures.design_space(_runs(), FACTORS, METRICS)
     labels = [ax.get_xlabel() for ax in _visible(fig) if ax.get_xlabel()]
     assert labels == ["spool.damping [N s/m]", "ring.damping [N s/m]", "ring.spring_rate [N/m]"]
+
+
+@pytest.mark.parametrize("values, exponent", [
+    ([1000.0, 1900.0], 0), ([0.8, 1.2], 0), ([0.01, 0.02], 0), ([9999.0], 0), ([0.0, 0.0], 0),
+    ([0.0009, 0.0013], -3), ([14000.0, 22000.0], 3), ([0.0, 4.26e-9], -9), ([-0.003, 0.001], -3)])
+def test_a_linear_factor_axis_gives_its_ticks_in_an_engineering_power_of_ten(values, exponent):
+    assert figures.axis_exponent(values) == exponent
+
+
+def test_the_map_ticks_and_label_of_a_millimetre_factor_read_in_the_same_power_of_ten():
+    runs = _runs()
+    runs["spool.precompression"] = np.linspace(0.9e-3, 1.3e-3, len(runs))
+    fig, _, _ = figures.design_space(runs, ["spool.precompression"], ["regulated_pressure_pa"])
+    fig.canvas.draw()
+    (ax,) = _visible(fig)
+    assert ax.get_xlabel() == "spool.precompression [10⁻³ m]" and ax.get_xscale() == "linear"
+    ticks = [(t.get_text(), t.get_position()[0]) for t in ax.get_xticklabels() if t.get_text()]
+    assert ticks and all(math.isclose(float(text), 1e3 * x, rel_tol=1e-9) for text, x in ticks), ticks
 
 
 # ------------------------------------------------------------------------------ empty panels
