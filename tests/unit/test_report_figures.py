@@ -219,3 +219,13 @@ def test_no_drop_and_no_drop_column_say_nothing():
     assert _dropped_text(table) == "" and _dropped_text(table.drop(columns="n_dropped")) == ""
     table["n_dropped"] = np.array([2, 2, 2], dtype="int64")
     assert _dropped_text(table) == "2 runs dropped (failed)"
+
+
+def test_the_map_metric_axes_carry_their_units_too():
+    runs = _runs()
+    runs["energy_saved_j"] = np.linspace(500.0, 2000.0, len(runs))
+    runs["least_damped_frequency_hz"] = np.linspace(50.0, 200.0, len(runs))
+    metrics = ["regulated_pressure_pa", "energy_saved_j", "least_damped_damping_ratio", "least_damped_frequency_hz"]
+    fig, _, _ = figures.design_space(runs, ["ring.spring_rate"], metrics)
+    assert [ax.get_ylabel() for ax in _visible(fig)] == [
+        "regulated_pressure [bar]", "energy_saved [J]", "least_damped_damping_ratio [-]", "least_damped_frequency [Hz]"]
