@@ -68,14 +68,14 @@ def _finish(fig, fig_id: str, title: str, caption: str, data) -> Figure:
     return Figure(fig_id, title, caption, base64.b64encode(buf.getvalue()).decode("ascii"), _digest(*data))
 
 
-def _figure(rows: int, cols: int, height_per_row: float = 3.0):
+def _figure(rows: int, cols: int, height_per_row: float = 3.0, sharex: bool | str = False):
     import matplotlib
 
     matplotlib.use("Agg", force=True)
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(rows, cols, figsize=(WIDTH_IN, height_per_row * rows), squeeze=False,
-                             layout="constrained")
+                             layout="constrained", sharex=sharex)
     return fig, axes
 
 
@@ -369,7 +369,8 @@ def design_space(runs: pd.DataFrame, factors: list[str], metrics: list[str], cap
     metrics = [m for m in metrics if m not in left_out]
     if left_out:
         caption += (f" Left out (no run has a value): {', '.join(left_out)}.")
-    fig, axes = _figure(max(len(metrics), 1), len(factors), 2.0)
+    # one x range per factor down its column (a run a metric lacks must not shift that panel's axis)
+    fig, axes = _figure(max(len(metrics), 1), len(factors), 2.0, sharex="col")
     oscillating = runs.get("oscillating", pd.Series(False, index=runs.index)).fillna(False).astype(bool)
     if "stable" in runs:            # steady studies: the linearised loop is unstable, so it oscillates
         oscillating = oscillating | ~runs["stable"].fillna(True).astype(bool)

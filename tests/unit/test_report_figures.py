@@ -229,3 +229,15 @@ def test_the_map_metric_axes_carry_their_units_too():
     fig, _, _ = figures.design_space(runs, ["ring.spring_rate"], metrics)
     assert [ax.get_ylabel() for ax in _visible(fig)] == [
         "regulated_pressure [bar]", "energy_saved [J]", "least_damped_damping_ratio [-]", "least_damped_frequency [Hz]"]
+
+
+def test_the_map_panels_of_a_factor_share_its_range_whatever_runs_a_metric_lacks():
+    runs = _runs()
+    low = runs["ring.spring_rate"].idxmin()
+    runs.loc[low, "regulated_pressure_pa"] = np.nan           # that run has no regulated pressure
+    fig, _, _ = figures.design_space(runs, FACTORS, METRICS)
+    axes = np.array(_visible(fig)).reshape(2, len(FACTORS))
+    for column in axes.T:
+        assert column[0].get_xlim() == column[1].get_xlim()
+    lo, hi = axes[0, 2].get_xlim()
+    assert lo < runs["ring.spring_rate"].min() and runs["ring.spring_rate"].max() < hi
