@@ -16,6 +16,7 @@ from model.params import load_pump
 from model.profiles import SteadySpeeds, ramp
 from model.simulate import Scenario, simulate
 from model.solver import SolverOptions
+from model.steady import ModelRangeWarning
 from pipeline import store, texts
 from pipeline.runner import StudyOutcome, summary_lines
 
@@ -62,7 +63,8 @@ def pump_top_speed(doe, ratio: float) -> float:
 def test_steady_runs_warn_above_the_speed_range_and_only_there(reference_pump):
     limit = reference_pump.geometry.max_speed_rpm
     inside = simulate(reference_pump, Scenario(SteadySpeeds((1000.0, limit))))
-    above = simulate(reference_pump, Scenario(SteadySpeeds((1000.0, limit * 1.01))))
+    with pytest.warns(ModelRangeWarning):             # the model's own warning, as before
+        above = simulate(reference_pump, Scenario(SteadySpeeds((1000.0, limit * 1.01))))
     assert inside.warnings == () and inside.status == "ok"
     assert above.warnings == ("speed_above_max",) and above.status == "ok"
 
@@ -123,6 +125,9 @@ def test_a_study_stored_before_the_columns_is_read_as_without_warnings(doe):
     rows = [line.split() for line in shown[1:]]       # labels hold spaces: the token after the status
     assert len(rows) == 3 and all(r[r.index("ok") + 1] == "0" for r in rows)
     doe.invoke("analyze", folder, "--no-timeseries", rc=0)
+    doe.invoke("report", folder, "--no-analyze", rc=0)
+    runs_section = (folder / "report.html").read_text().split('id="runs"')[1]
+    assert "<th>warnings</th>" in runs_section and "speed_above_max" not in runs_section
     filled = store.with_warning_columns(pd.read_parquet(folder / "runs.parquet"))
     assert (filled["n_warnings"] == 0).all() and (filled["warnings"] == "").all()
 
