@@ -55,7 +55,7 @@ __all__ = ["discard_unreadable", "PathError", "LockError", "OtherStudyError", "C
            "write_table", "write_manifest", "read_manifest", "clean_temporaries", "archive_runs", "restore_runs",
            "archive_manifest", "foreign_files", "all_runs", "clean", "Cleaned", "format_size", "study_lock",
            "read_runs", "METRIC_COLUMNS", "OPTIONAL_METRIC_COLUMNS", "RESULTS_DIR", "WARNING_COLUMNS",
-           "record_warnings", "with_warning_columns"]
+           "record_warnings", "with_warning_columns", "warning_counts"]
 
 RESULTS_DIR = "results"
 _SAFE_COMPONENT = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,99}$")
@@ -274,7 +274,7 @@ def _decoded_batches(folder: Path, *, set_aside: bool = False) -> Iterator[tuple
 def read_index(layout: StudyLayout, *, set_aside: bool = False) -> dict[str, Stored]:
     """Every run stored in the study's batch files (archive not included): run id -> :class:`Stored`.
 
-    A run stored twice (rerun with ``--force``, and the process killed before the older copy
+    A run stored twice (rerun with ``--rerun-all``, and the process killed before the older copy
     was pruned) is the newest copy (:func:`pipeline.batches.newest`).  An unreadable batch file
     is skipped, and with ``set_aside`` (under the study lock) removed (:func:`_set_aside`)."""
     copies = batches.newest(_decoded_batches(layout.timeseries_dir, set_aside=set_aside))
@@ -576,6 +576,15 @@ def record_warnings(record: Mapping[str, Any]) -> list[str]:
     if isinstance(ratio, (int, float)) and math.isfinite(ratio) and ratio > 1.0 + 1e-9:
         codes.append("window_law_bound")
     return codes
+
+
+def warning_counts(table: pd.DataFrame) -> dict[str, int]:
+    """code -> number of runs of ``table`` with it (its ``warnings`` column), most frequent first."""
+    counts: dict[str, int] = {}
+    for codes in with_warning_columns(table)["warnings"].dropna():
+        for code in filter(None, str(codes).split(",")):
+            counts[code] = counts.get(code, 0) + 1
+    return dict(sorted(counts.items(), key=lambda kv: (-kv[1], kv[0])))
 
 
 def with_warning_columns(table: pd.DataFrame) -> pd.DataFrame:
