@@ -36,8 +36,7 @@ from .store import StudyLayout
 from .study import Study, check_runs
 from .worker import RunTask, installed_versions
 
-__all__ = ["StudyOutcome", "OverviewOptions", "run_checked", "run_study", "summary_lines", "warning_counts",
-           "write_study_overview",
+__all__ = ["StudyOutcome", "OverviewOptions", "run_checked", "run_study", "summary_lines", "write_study_overview",
            "RRD_PER_RUN_MAX"]
 
 RRD_PER_RUN_MAX = 50            # studies up to this size get one .rrd per run by default
@@ -200,7 +199,7 @@ def summary_lines(name: str, layout: StudyLayout | None, outcome: StudyOutcome) 
     table = outcome.table
     warned, failed = outcome.warned, outcome.failed
     ok = int((table["status"] == "ok").sum()) - len(warned)
-    counts = warning_counts(warned)
+    counts = store.warning_counts(warned)
     with_warnings = "" if outcome.strict or warned.empty else \
         f", {len(warned)} with warnings ({', '.join(f'{n} {code}' for code, n in counts.items())})"
     strict = f" ({len(warned)} of them for their warnings: --strict)" if outcome.strict and len(warned) else ""
@@ -233,15 +232,6 @@ def summary_lines(name: str, layout: StudyLayout | None, outcome: StudyOutcome) 
     if layout is not None:
         lines.append(f"results: {layout.root}")
     return lines
-
-
-def warning_counts(table: pd.DataFrame) -> dict[str, int]:
-    """code -> number of runs of ``table`` with it (its ``warnings`` column), most frequent first."""
-    counts: dict[str, int] = {}
-    for codes in store.with_warning_columns(table)["warnings"].dropna():
-        for code in filter(None, str(codes).split(",")):
-            counts[code] = counts.get(code, 0) + 1
-    return dict(sorted(counts.items(), key=lambda kv: (-kv[1], kv[0])))
 
 
 def _check_same_study(study: Study, layout: StudyLayout, previous: dict[str, Any] | None, force: bool) -> None:

@@ -99,13 +99,9 @@ def _summary(table: pd.DataFrame, first: pd.DataFrame, total: int, folder) -> st
     by_status = table["status"].astype(str).value_counts()
     lines = [f"{total} run(s): " + ", ".join(f"{n} {s}" for s, n in by_status.items())
              + f"; {int((table['n_warnings'] > 0).sum())} with warnings"]
-    counts: dict[str, int] = {}
-    for codes in table["warnings"].dropna().astype(str):
-        for code in filter(None, codes.split(",")):
-            counts[code] = counts.get(code, 0) + 1
+    counts = store.warning_counts(table)
     if counts:
-        lines.append("warnings: " + ", ".join(f"{n} {code}" for code, n in sorted(counts.items(),
-                                                                               key=lambda kv: (-kv[1], kv[0]))))
+        lines.append("warnings: " + ", ".join(f"{n} {code}" for code, n in counts.items()))
     where = f"vdop-doe show {folder}" if folder is not None else "show"
     lines += [f"first {len(first)} row(s):", _render(first),
               f"more than {SHOW_MAX_ROWS} rows: {where} --head N, --status STATUS (or warnings), --sort COL, "
