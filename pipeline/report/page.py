@@ -324,8 +324,11 @@ def _fmt(value, scale: float = 1.0) -> str:
 
 def _runs_table(study: rdata.StudyData) -> str:
     runs = study.runs
-    failed = runs[runs["status"] != "ok"]
-    shown = pd.concat([failed, runs[runs["status"] == "ok"].head(max(TABLE_MAX_ROWS - len(failed), 0))])
+    flagged = runs["status"] != "ok"
+    if "n_warnings" in runs:           # runs with warnings are listed whatever the table's size, as failed ones
+        flagged |= pd.to_numeric(runs["n_warnings"], errors="coerce").fillna(0).to_numpy() > 0
+    failed = runs[flagged]
+    shown = pd.concat([failed, runs[~flagged].head(max(TABLE_MAX_ROWS - len(failed), 0))])
     shown = shown.sort_values("case_index") if "case_index" in shown else shown
     metrics = [(c, h) for c, h in TABLE_METRICS if c in runs]
     head = ["run", "label", *study.factors, "status", "warnings", *[h for _, h in metrics], "message"]
@@ -346,6 +349,7 @@ def _runs_table(study: rdata.StudyData) -> str:
         lines.append(f"<tr{css}>" + "".join(cells) + "</tr>")
     lines.append("</tbody></table>")
     if len(shown) < len(runs):
-        lines.append(f"<p>{len(shown)} of {len(runs)} runs shown (every failed run, then the first ok ones); "
+        lines.append(f"<p>{len(shown)} of {len(runs)} runs shown (every failed run and every run with warnings, "
+                     "then the first ok ones); "
                      "all of them are in runs.parquet.</p>")
     return "\n".join(lines)

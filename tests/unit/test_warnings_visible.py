@@ -187,3 +187,22 @@ def test_analyze_writes_absolute_levels_as_show_does(doe):
     assert "spool.damping x0.5" not in out and "spool.spring_rate x1.25" in out
     show = texts.show_text(pd.read_parquet(folder / "runs.parquet"))
     assert "spool.damping=15" in show and "spool.spring_rate x1.25" in show
+
+
+def test_the_report_lists_every_run_with_warnings_of_a_big_study():
+    """The runs table of the report keeps TABLE_MAX_ROWS rows: failed runs and runs with warnings
+    first (before: only the failed ones, so warned runs past the first rows were not there)."""
+    from types import SimpleNamespace
+
+    from pipeline.report import page
+
+    n = page.TABLE_MAX_ROWS + 100
+    warned = {n - 3, n - 2, n - 1}        # the last runs of the design
+    runs = pd.DataFrame({"run_id": [f"{i:016x}" for i in range(n)], "case_index": range(n),
+                         "label": [f"run{i}" for i in range(n)], "status": ["ok"] * n,
+                         "n_warnings": [int(i in warned) for i in range(n)],
+                         "warnings": ["speed_above_max" if i in warned else "" for i in range(n)],
+                         "message": ["ok; above geometry.max_speed_rpm" if i in warned else "ok" for i in range(n)]})
+    html = page._runs_table(SimpleNamespace(runs=runs, factors=[]))
+    assert all(f"<td>run{i}</td>" in html for i in warned)
+    assert html.count("<td>speed_above_max</td>") == 3 and html.count("<tr>") == page.TABLE_MAX_ROWS + 1   # + the header row
