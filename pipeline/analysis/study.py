@@ -82,9 +82,9 @@ class Dropped:
     def note(self) -> str:
         share = self.n_runs / self.n_design_runs
         if self.unit == "runs":
-            what = f"design rows {_listed(self.units)}"
+            what = f"design rows {_listed(self.units)} (0-based, design.parquet's order)"
         else:
-            what = (f"{len(self.units)} of {self.n_units} {self.unit} ({_listed(self.units)}), "
+            what = (f"{len(self.units)} of {self.n_units} {self.unit} ({_listed(self.units)}; 0-based), "
                     f"{self.n_runs} runs in all")
         return (f"--drop-failed: {len(self.failed)} of {self.n_design_runs} runs failed ({self.statuses}); "
                 f"dropped {what} ({share:.1%} of the runs); the failed runs lie at {self.where}. Failures are "
@@ -218,10 +218,10 @@ def _drop_failed(inputs: _Inputs, folder: Path, opts: AnalysisOptions, failed: s
     n_dropped = inputs.n_design_runs - kept_runs
     share = n_dropped / inputs.n_design_runs
     units = [int(u) for u in np.flatnonzero(bad_unit)]
-    holding = f"{len(units)} {unit} with a failed run" if unit != "runs" else f"{len(failed)} failed"
+    holding = f"{len(units)} of {len(bad_unit)} {unit} hold a failed run" if unit != "runs" else f"{len(failed)} failed"
     if share > opts.max_drop:
         raise AnalysisError(f"{folder}: --drop-failed: got {n_dropped} of {inputs.n_design_runs} runs to drop "
-                            f"({share:.1%}: {holding}); allowed: at most {opts.max_drop:.0%} of the runs "
+                            f"({share:.1%}: {holding}); allowed: at most {opts.max_drop * 100:g}% of the runs "
                             f"(--max-drop {opts.max_drop:g}; or rerun the failed runs)")
     if not keep.any():
         raise AnalysisError(f"{folder}: --drop-failed: got every run of the design to drop; allowed: a design "
@@ -424,6 +424,8 @@ def analyze_study(folder: str | Path, options: AnalysisOptions | None = None) ->
 def writable_folder(out: Path) -> Path:
     """``out``, made if missing, after one probe write: a folder the analysis cannot write fails
     before any estimate is computed (an OSError: exit 3, naming the folder and --out)."""
+    if out.exists() and not out.is_dir():
+        raise AnalysisError(f"--out: got {out}; allowed: a folder (this is a file)")
     try:
         out.mkdir(parents=True, exist_ok=True)
         with tempfile.TemporaryFile(dir=out, prefix=".probe-"):

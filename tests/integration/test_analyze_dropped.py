@@ -109,7 +109,7 @@ def test_given_samples_with_3_failed_runs_of_40_are_analysed_on_the_other_37(lhs
     assert done.exit_code == 0, done.output
     out = done.output
     assert "37 of 40 runs (3 dropped: --drop-failed)" in out
-    assert f"3 of 40 runs failed (3 timeout); dropped design rows {', '.join(map(str, rows))} (7.5% of the runs)" in out
+    assert f"3 of 40 runs failed (3 timeout); dropped design rows {', '.join(map(str, rows))} (0-based, design.parquet's order) (7.5% of the runs)" in out
     assert "the indices describe the region of the design that ran" in out
     lo, hi = design["spool.spring_rate"].min(), design["spool.spring_rate"].max()
     first = design["spool.spring_rate"].iloc[rows].min()
@@ -151,13 +151,13 @@ def test_a_failed_run_drops_its_whole_saltelli_block_and_the_rest_equals_salib(s
 
     refused = invoke("analyze", folder, "--drop-failed", "-m", METRIC, "--no-timeseries")
     assert refused.exit_code == 2                          # 1 block of 8 is 12.5 % of the runs
-    assert f"--drop-failed: got {n_dropped} of {n_all} runs to drop ({n_dropped / n_all:.1%}: 1 base samples " \
-           "with a failed run); allowed: at most 10%" in refused.output
+    assert f"--drop-failed: got {n_dropped} of {n_all} runs to drop ({n_dropped / n_all:.1%}: 1 of 8 base " \
+           "samples hold a failed run); allowed: at most 10%" in refused.output
 
     done = invoke("analyze", folder, "--drop-failed", "--max-drop", "0.15", "-m", METRIC, "--resamples", "40",
                   "--seed", "7")
     assert done.exit_code == 0, done.output
-    assert f"dropped 1 of 8 base samples (3), {n_dropped} runs in all" in done.output
+    assert f"dropped 1 of 8 base samples (3; 0-based), {n_dropped} runs in all" in done.output
     assert set(block) - others                             # the block really held runs of its own
 
     kept = np.r_[0:3 * step, 4 * step:8 * step]

@@ -25,7 +25,7 @@ from SALib.sample import morris as morris_sample
 from SALib.sample import sobol as sobol_sample
 from scipy.stats import rankdata
 
-from pipeline.analysis import AnalysisOptions, analyze_study
+from pipeline.analysis import AnalysisError, AnalysisOptions, analyze_study
 from pipeline.analysis import estimators as est
 
 
@@ -176,3 +176,39 @@ def test_a_design_with_fewer_rows_than_a_base_sample_is_named_not_analysable(tmp
     result = analyze_study(write_study(tmp_path / "salt", "saltelli", x, {"samples": 1}), OPTS)
     assert result.indices.empty
     assert result.not_analysable["regulated_pressure_pa"] == "no whole sample in the design"
+
+
+def test_drop_failed_drops_the_morris_trajectory_that_holds_a_failed_run(tmp_path):
+    """6 trajectories of 3 factors; run 9 (trajectory 2) failed: trajectories 0, 1, 3, 4, 5 are
+    analysed, equal to SALib on those rows; 4 of 24 runs dropped is above the default 10 %."""
+    k = 3
+    x = morris_sample.sample(_problem(k), 6, num_levels=4, seed=2)
+    y = _outputs(x)
+    folder = write_study(tmp_path / "mor", "morris", x, {"trajectories": 6, "num_levels": 4}, failed={9}, y=y)
+    with pytest.raises(AnalysisError, match=r"--drop-failed: got 4 of 24 runs to drop \(16.7%: 1 of 6 trajectories "
+                                            r"hold a failed run\); allowed: at most 10%"):
+        analyze_study(folder, AnalysisOptions(drop_failed=True, time_resolved=False))
+    result = analyze_study(folder, AnalysisOptions(drop_failed=True, max_drop=0.2, resamples=60, seed=5,
+                                                   time_resolved=False))
+    kept = np.r_[0:8, 12:24]
+    ref = salib_morris.analyze(_problem(k), x[kept], y[kept], num_levels=4, num_resamples=60, seed=5)
+    got = result.indices[result.indices["index"] == "mu_star"].set_index("factor").loc[_problem(k)["names"]]
+    np.testing.assert_allclose(got["value"], ref["mu_star"], rtol=1e-12)
+    np.testing.assert_allclose(got["conf_high"] - got["value"], ref["mu_star_conf"], rtol=1e-12, atol=1e-12)
+    assert (got["n_runs"] == 20).all() and (got["n_dropped"] == 4).all()
+    assert result.dropped.units == [2] and result.dropped.failed == [f"{9:016x}"]
+    assert "dropped 1 of 6 trajectories (2; 0-based), 4 runs in all (16.7% of the runs)" in result.notes[0]
+
+
+def test_drop_failed_refuses_a_full_factorial_and_an_out_that_is_a_file(tmp_path):
+    x = np.array([[a, b] for a in (1.0, 1.5, 2.0) for b in (1.0, 2.0)])
+    folder = write_study(tmp_path / "ff", "full_factorial", x, failed={4})
+    with pytest.raises(AnalysisError, match="--drop-failed: got a full_factorial design with 1 failed runs; "
+                                            "allowed: sampled designs and one_at_a_time"):
+        analyze_study(folder, AnalysisOptions(drop_failed=True))
+    with pytest.raises(AnalysisError, match=r"--max-drop: got 1.5; allowed: a share of the runs in \[0, 1\)"):
+        analyze_study(folder, AnalysisOptions(drop_failed=True, max_drop=1.5))
+    lhs = write_study(tmp_path / "lhs", "latin_hypercube", 1.0 + np.random.default_rng(1).random((12, 2)))
+    (tmp_path / "afile").write_text("")
+    with pytest.raises(AnalysisError, match=f"--out: got {tmp_path / 'afile'}; allowed: a folder"):
+        analyze_study(lhs, AnalysisOptions(out=tmp_path / "afile", time_resolved=False))
