@@ -82,12 +82,12 @@ class Dropped:
     def note(self) -> str:
         share = self.n_runs / self.n_design_runs
         if self.unit == "runs":
-            what = f"design rows {_listed(self.units)} (0-based, design.parquet's order)"
+            what = f"design rows {_listed(self.units)} (0-based, in design.parquet's order)"
         else:
             what = (f"{len(self.units)} of {self.n_units} {self.unit} ({_listed(self.units)}; 0-based), "
                     f"{self.n_runs} runs in all")
         return (f"--drop-failed: {len(self.failed)} of {self.n_design_runs} runs failed ({self.statuses}); "
-                f"dropped {what} ({share:.1%} of the runs); the failed runs lie at {self.where}. Failures are "
+                f"dropped {what}, {share:.1%} of the runs; the failed runs lie at {self.where}. Failures are "
                 "not random: the indices describe the region of the design that ran, not the whole design")
 
 

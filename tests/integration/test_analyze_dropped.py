@@ -109,7 +109,8 @@ def test_given_samples_with_3_failed_runs_of_40_are_analysed_on_the_other_37(lhs
     assert done.exit_code == 0, done.output
     out = done.output
     assert "37 of 40 runs (3 dropped: --drop-failed)" in out
-    assert f"3 of 40 runs failed (3 timeout); dropped design rows {', '.join(map(str, rows))} (0-based, design.parquet's order) (7.5% of the runs)" in out
+    assert (f"3 of 40 runs failed (3 timeout); dropped design rows {', '.join(map(str, rows))} (0-based, in "
+            "design.parquet's order), 7.5% of the runs") in out
     assert "the indices describe the region of the design that ran" in out
     lo, hi = design["spool.spring_rate"].min(), design["spool.spring_rate"].max()
     first = design["spool.spring_rate"].iloc[rows].min()
@@ -157,7 +158,8 @@ def test_a_failed_run_drops_its_whole_saltelli_block_and_the_rest_equals_salib(s
     done = invoke("analyze", folder, "--drop-failed", "--max-drop", "0.15", "-m", METRIC, "--resamples", "40",
                   "--seed", "7")
     assert done.exit_code == 0, done.output
-    assert f"dropped 1 of 8 base samples (3; 0-based), {n_dropped} runs in all" in done.output
+    assert f"dropped 1 of 8 base samples (3; 0-based), {n_dropped} runs in all, {n_dropped / n_all:.1%} of" \
+        in done.output
     assert set(block) - others                             # the block really held runs of its own
 
     kept = np.r_[0:3 * step, 4 * step:8 * step]
@@ -170,7 +172,8 @@ def test_a_failed_run_drops_its_whole_saltelli_block_and_the_rest_equals_salib(s
         rows = got[got["index"] == name].set_index("factor").loc[problem["names"]]
         np.testing.assert_allclose(rows["value"], ref[name], atol=1e-10)
         np.testing.assert_allclose(rows["conf_high"] - rows["value"], ref[f"{name}_conf"], atol=1e-10)
-        assert (rows["n_dropped"] == n_dropped).all() and (rows["n_runs"] == len(set(design["run_id"].iloc[kept]))).all()
+        assert (rows["n_dropped"] == n_dropped).all()
+        assert (rows["n_runs"] == len(set(design["run_id"].iloc[kept]))).all()
     # the time-resolved indices are the kept blocks' too: gallery pressure at t = 7 s
     ts = pd.read_parquet(folder / "sensitivity_timeseries.parquet")
     series = pd.read_parquet(folder / "timeseries", columns=["run_id", "time_s", "gallery_pressure_pa"])

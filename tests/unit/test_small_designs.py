@@ -197,7 +197,7 @@ def test_drop_failed_drops_the_morris_trajectory_that_holds_a_failed_run(tmp_pat
     np.testing.assert_allclose(got["conf_high"] - got["value"], ref["mu_star_conf"], rtol=1e-12, atol=1e-12)
     assert (got["n_runs"] == 20).all() and (got["n_dropped"] == 4).all()
     assert result.dropped.units == [2] and result.dropped.failed == [f"{9:016x}"]
-    assert "dropped 1 of 6 trajectories (2; 0-based), 4 runs in all (16.7% of the runs)" in result.notes[0]
+    assert "dropped 1 of 6 trajectories (2; 0-based), 4 runs in all, 16.7% of the runs" in result.notes[0]
 
 
 def test_drop_failed_refuses_a_full_factorial_and_an_out_that_is_a_file(tmp_path):
