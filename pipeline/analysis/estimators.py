@@ -11,7 +11,8 @@ call serves a run metric and all 6 001 points of a time series alike.
   ``SALib.analyze.morris``), with bootstrap intervals for all three (SALib bootstraps mu* only;
   the same draws serve mu and sigma);
 * :func:`prcc` -- partial rank correlation coefficients for arbitrary samples (Marino et al. 2008),
-  with a bootstrap over runs;
+  with a bootstrap over runs (degenerate resamples of small designs drawn again, never a singular
+  solve);
 * :func:`one_at_a_time` and :func:`factorial_anova` -- deterministic level designs.
 
 Intervals are normal bootstrap intervals ``value +- z sd*`` (SALib's convention), ``z`` the
@@ -300,7 +301,10 @@ def prcc(x, y, *, resamples: int = 1000, conf_level: float = 0.95, seed: int = 0
     PRCC_j is the correlation of the residuals of rank(x_j) and rank(y) after a linear fit of each
     on the ranks of the other factors: the monotone effect of x_j with the others held fixed, in
     [-1, 1], with its sign.  Resamples draw ``n`` runs with replacement,
-    ``default_rng(seed).integers(n, size=(resamples, n))``.
+    ``default_rng(seed).integers(n, size=(resamples, n))``; one with fewer than k + 2 distinct
+    runs or rank-deficient factor ranks (a small design) is drawn again from the same generator,
+    and left out of the interval if still degenerate after :data:`REDRAWS` tries (counted in the
+    returned ``redrawn`` and ``left_out``; the interval is NaN with fewer than 2 resamples left).
     """
     x = np.asarray(x, dtype=np.float64)
     y = _columns(y)

@@ -241,3 +241,33 @@ def test_analyze_and_report_of_a_read_only_folder_write_into_out(lhs, tmp_path):
     assert 'id="fig-heatmap"' in html                # the report ran the analysis into --out
     assert (page_out / "sensitivity.parquet").is_file()
     assert sorted(p.name for p in folder.iterdir()) == before      # nothing written into the study
+
+
+def test_one_at_a_time_drops_a_failed_level_but_never_the_base_run(tmp_path):
+    factors = {"spool.spring_rate": {"scale": [0.8, 1, 1.2]}, "ring.spring_rate": {"scale": [0.8, 1, 1.2]}}
+    root = tmp_path / "oat"
+    root.mkdir()
+    path = root / "oat.yaml"
+    path.write_text(yaml.safe_dump({
+        "name": "oat", "pump": str(CONFIGS / "pumps" / "reference.yaml"),
+        "scenario": {"profile": {"kind": "ramp", "start_rpm": 1000, "end_rpm": 3000, "duration_s": 10},
+                     "output_rate_hz": 10},
+        "factors": factors, "design": "one_at_a_time", "seed": 1, "jobs": 1, "solver": "fast"}))
+    assert invoke("run", path, "--no-rrd", "--out", root / "results").exit_code == 0
+    study = root / "results" / "oat"
+    runs = pd.read_parquet(study / "runs.parquet").set_index("label")
+    assert len(runs) == 5
+    folder = _with_failed(study, tmp_path / "level", [runs.loc["ring.spring_rate x1.2", "run_id"]])
+    done = invoke("analyze", folder, "-m", METRIC, "--drop-failed", "--max-drop", "0.2")
+    assert done.exit_code == 0, done.output
+    table = pd.read_parquet(folder / "sensitivity.parquet")
+    delta = table[table["index"] == "delta"].set_index(["factor", "scale"])["value"]
+    assert sorted(delta.index) == [("ring.spring_rate", 0.8), ("spool.spring_rate", 0.8), ("spool.spring_rate", 1.2)]
+    y0 = runs.loc["base", METRIC]
+    assert delta[("spool.spring_rate", 1.2)] == pytest.approx(runs.loc["spool.spring_rate x1.2", METRIC] - y0,
+                                                              rel=1e-12)
+    assert (table["n_dropped"] == 1).all()
+
+    base = _with_failed(study, tmp_path / "base", [runs.loc["base", "run_id"]])
+    refused = invoke("analyze", base, "-m", METRIC, "--drop-failed", "--max-drop", "0.5")
+    assert refused.exit_code == 2 and "--drop-failed: got a failed base run" in refused.output
