@@ -137,8 +137,9 @@ def _warnings_text(runs: pd.DataFrame) -> str:
 
 
 def _dropped_text(indices: pd.DataFrame) -> str:
-    """'3 runs dropped (failed)' -- sensitivity.parquet's n_dropped, per metric where they differ;
-    "" when none was (or the table predates the column)."""
+    """'3 runs dropped from the analysis' -- sensitivity.parquet's n_dropped (failed runs, the rest
+    of a Saltelli block or Morris trajectory that held one, runs where the metric is undefined),
+    per metric where they differ; "" when none was (or the table predates the column)."""
     if "n_dropped" not in indices:
         return ""
     per = pd.to_numeric(indices["n_dropped"], errors="coerce").fillna(0).groupby(indices["metric"], sort=False).max()
@@ -151,7 +152,7 @@ def _dropped_text(indices: pd.DataFrame) -> str:
 
 
 def _runs_dropped(k: int) -> str:
-    return f"{k} run{'s' if k != 1 else ''} dropped (failed)"
+    return f"{k} run{'s' if k != 1 else ''} dropped from the analysis"
 
 
 def _solver_text(study: dict, used: dict | None) -> str:

@@ -201,14 +201,14 @@ def test_the_report_shows_the_runs_warnings_and_the_runs_the_analysis_dropped(do
     table.to_parquet(folder / "sensitivity.parquet", index=False)
     text = build_report(folder, analyze=False).read_text(encoding="utf-8")
     assert "<dt>warnings</dt><dd>2 of 3 runs: speed_above_max 2, window_law_bound 1</dd>" in text
-    assert "3 runs dropped (failed)" in text
+    assert "3 runs dropped from the analysis" in text
     # one metric's analysis dropped runs, the others none: said per metric; no run warned
     table["n_dropped"] = np.where(table["metric"] == table["metric"].iloc[0], 1, 0).astype("int64")
     table.to_parquet(folder / "sensitivity.parquet", index=False)
     runs["n_warnings"], runs["warnings"] = np.int64(0), ""
     runs.to_parquet(folder / "runs.parquet", index=False)
     text = build_report(folder, analyze=False).read_text(encoding="utf-8")
-    assert f"{table['metric'].iloc[0]}: 1 run dropped (failed)" in text
+    assert f"{table['metric'].iloc[0]}: 1 run dropped from the analysis" in text
     assert "runs dropped" not in text and "<dt>warnings</dt><dd>none</dd>" in text
 
 
@@ -218,7 +218,7 @@ def test_no_drop_and_no_drop_column_say_nothing():
     table = pd.DataFrame({"metric": ["a", "a", "b"], "n_dropped": np.array([0, 0, 0], dtype="int64")})
     assert _dropped_text(table) == "" and _dropped_text(table.drop(columns="n_dropped")) == ""
     table["n_dropped"] = np.array([2, 2, 2], dtype="int64")
-    assert _dropped_text(table) == "2 runs dropped (failed)"
+    assert _dropped_text(table) == "2 runs dropped from the analysis"
 
 
 def test_the_map_metric_axes_carry_their_units_too():
