@@ -206,6 +206,7 @@ def fork_safe() -> bool:
 
 _GO: list[Any] = []     # in a forked worker: its pool's go signal (a multiprocessing Event)
 _GO_WAIT_S = 30.0       # a worker waits for it at most this long
+SUBMITTER_WAIT_S = 30.0  # Prestart.close waits this long at most for a warm-up submit under way (a zygote that hangs)
 
 
 def _forked_worker_init(go: Any) -> None:
@@ -287,7 +288,7 @@ class Prestart:
 
     def __init__(self, study: Study, jobs: int, backend: str):
         self.executor, self.start, self._pending, self._go = None, None, None, None
-        self._submitter, self._failed = None, False
+        self._submitter, self._failed, self._closing = None, False, False
         if backend != "loky":
             return
         workers = jobs if jobs > 0 else (os.cpu_count() or 1)
@@ -306,7 +307,12 @@ class Prestart:
         with warnings.catch_warnings():     # a forked pool's first submit forks; jemalloc's thread is fork-safe
             warnings.filterwarnings("ignore", message=r".*use of fork\(\) may lead to deadlocks",
                                     category=DeprecationWarning)     # Python >= 3.12 counts every OS thread
-            self._pending = [self.executor.submit(_warm_worker, *a) for a in args]
+            pending = []
+            for a in args:
+                if self._closing:   # close() came first: no call may enter the pool while it stops
+                    break
+                pending.append(self.executor.submit(_warm_worker, *a))
+            self._pending = pending
 
     def _submit_apart(self, args: list[tuple]) -> None:
         """:meth:`_submit` in the prestart thread (zygote workers)."""
@@ -345,7 +351,15 @@ class Prestart:
                 and not self.executor._flags.shutdown)
 
     def close(self) -> None:
-        """Stop the workers now, whatever they do (the study is over, or interrupted)."""
+        """Stop the workers now, whatever they do (the study is over, or interrupted).
+
+        A warm-up submit still under way in the prestart thread (it waits for the zygote) ends
+        first: a call that entered the pool while :func:`_stop` drained its queue would be looked
+        up by loky's manager thread after the shutdown dropped it (a KeyError traceback on stderr
+        after the command's own error line, e.g. a study folder on a read-only file system)."""
+        self._closing = True
+        if self._submitter is not None:
+            self._submitter.join(timeout=SUBMITTER_WAIT_S)
         self._pending = None
         self.go()
         if self.executor is not None:

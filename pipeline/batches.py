@@ -328,16 +328,18 @@ def _encode_pairs(pairs: list[tuple[dict[str, Any], list[pa.Table]]], written_ns
     return data
 
 
-def salvage(path: Path, write: Any) -> tuple[int, list[tuple[str, str]]]:
+def salvage(path: Path, write: Any, *, repair: bool = True) -> tuple[int, list[tuple[str, str]]]:
     """Check every row group of a batch file against its page checksums; rewrite the file with
     the runs that read back (a file whose footer is gone is removed).  Returns the number of
     runs its footer names (0 for a file that is not a batch of ours, or whose footer is gone)
-    and (run id or file name, reason) of each run lost; the footer is read once."""
+    and (run id or file name, reason) of each run lost; the footer is read once.  ``repair``
+    False only checks and reports (a folder that cannot be written): nothing is written or removed."""
     try:
         pf = pq.ParquetFile(path, page_checksum_verification=True)
         decoded = decode_records(pf.metadata)
     except (OSError, pa.ArrowException, ValueError, KeyError, TypeError) as err:
-        path.unlink(missing_ok=True)
+        if repair:
+            path.unlink(missing_ok=True)
         return 0, [(path.name, f"its batch file does not decode ({_first_line(err)})")]
     if decoded is None:
         return 0, []
@@ -351,7 +353,7 @@ def salvage(path: Path, write: Any) -> tuple[int, list[tuple[str, str]]]:
             tables[r["row_group"]] = pf.read_row_group(r["row_group"])
         except (OSError, pa.ArrowException) as err:
             broken.append((r["run_id"], f"its time series in {path.name} is corrupted ({_first_line(err)})"))
-    if broken:
+    if broken and repair:
         lost = {b[0] for b in broken}
         keep = [r for r in records if r["run_id"] not in lost]
         if keep:

@@ -52,6 +52,9 @@ _DISK_HINTS = {errno.ENOSPC: "the disk is full; free space and run the same comm
                errno.ENOTDIR: "a path component is a file, not a folder; allowed: a folder path (--out)"}
 
 
+_UNWRITABLE = (errno.EROFS, errno.EACCES, errno.EPERM)   # a folder this process may read but not write
+
+
 def _usage_and_exits() -> tuple[type[BaseException], ...]:
     """The exceptions typer turns into its own message and exit code (a bad option value: exit 2).
 
@@ -375,14 +378,23 @@ def clean(
 @app.command()
 def verify(folder: StudyFolder) -> None:
     """Check every stored file of a study against its record (size, checksum, decoding); broken
-    runs lose their files so that the next run redoes them.  Exit 0 all sound, 3 something broken."""
+    runs lose their files so that the next run redoes them.  A folder that cannot be written is
+    checked and reported, not repaired.  Exit 0 all sound, 3 something broken."""
     layout = _layout(folder)
+    repaired = True
     try:
         with store.study_lock(layout):
             found = store.verify(layout)
     except LockError as err:
         raise _fail(str(err)) from None
-    lines, sound = texts.verify_lines(layout.root, found)
+    except OSError as err:
+        if err.errno not in _UNWRITABLE:
+            raise
+        # reading needs no lock: nobody can write there either (read-only), or it is another's folder
+        typer.echo(f"note: {layout.root}: {err.strerror or err}: checked without repairing (nothing is written "
+                   "here; verify where the folder can be written repairs)", err=True)
+        found, repaired = store.verify(layout, repair=False), False
+    lines, sound = texts.verify_lines(layout.root, found, repaired=repaired)
     for line in lines:
         typer.echo(line)
     raise typer.Exit(EXIT_OK if sound else EXIT_ENVIRONMENT)

@@ -478,8 +478,10 @@ class Verified:
     files: list[tuple[Path, str]] = field(default_factory=list)
 
 
-def verify(layout: StudyLayout) -> Verified:
-    """Check every stored file of a study, the archive included (call under the study lock).
+def verify(layout: StudyLayout, *, repair: bool = True) -> Verified:
+    """Check every stored file of a study, the archive included (call under the study lock;
+    ``repair`` False: only check and report, writing nothing -- a folder that cannot be written,
+    no lock needed).
 
     A run whose row group does not read back (a page's checksum, a page that does not decode)
     is taken out of its batch file, which keeps its sound runs, and reported broken: it is
@@ -491,7 +493,7 @@ def verify(layout: StudyLayout) -> Verified:
     out = Verified()
     for base in (layout, layout.archive):
         for path in _batch_files(base.timeseries_dir):
-            runs, broken = batches.salvage(path, _write_bytes)     # not ours (no records): (0, [])
+            runs, broken = batches.salvage(path, _write_bytes, repair=repair)   # not ours (no records): (0, [])
             out.checked += runs
             out.broken += broken
         for sub, path in list(_run_files(base)):
@@ -510,7 +512,7 @@ def verify(layout: StudyLayout) -> Verified:
                     reason = f"its time series does not decode ({batches._first_line(err)})"
             if reason:
                 out.broken.append((path.stem, reason))
-                for p in (path, series, base.run_rrd_path(path.stem)):
+                for p in (path, series, base.run_rrd_path(path.stem)) if repair else ():
                     p.unlink(missing_ok=True)
     for table in (layout.runs_parquet, layout.design_parquet):
         if table.is_file():

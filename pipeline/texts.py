@@ -116,9 +116,9 @@ def clean_line(root, done, *, keep_current: bool) -> str:
             + (f"; left alone {done.kept_foreign} file(s) vdop-doe did not write" if done.kept_foreign else ""))
 
 
-def verify_lines(root, found) -> tuple[list[str], bool]:
+def verify_lines(root, found, *, repaired: bool = True) -> tuple[list[str], bool]:
     """(lines, sound) of ``store.verify``'s findings: each broken run (the first VERIFY_LISTED) and
-    study file, then a summary."""
+    study file, then a summary; ``repaired`` False: checked without repairing (a read-only folder)."""
     lines = [f"  broken: {'file' if run_id.endswith('.parquet') else 'run'} {run_id}: {reason}"
              for run_id, reason in found.broken[:VERIFY_LISTED]]
     if len(found.broken) > VERIFY_LISTED:
@@ -126,6 +126,11 @@ def verify_lines(root, found) -> tuple[list[str], bool]:
     lines += [f"  broken: {path.name} {reason}" for path, reason in found.files]
     if not found.broken and not found.files:
         return lines + [f"{root}: {found.checked} run(s) verified, every file sound"], True
+    if not repaired:
+        lines.append(f"{root}: {found.checked} run(s) checked, {len(found.broken)} broken, {len(found.files)} study "
+                     "file(s) broken; nothing repaired (the folder cannot be written here): `vdop-doe verify` "
+                     "where it can be written takes them out, and the next `vdop-doe run` redoes them")
+        return lines, False
     lines.append(f"{root}: {found.checked} run(s) checked, {len(found.broken)} broken (taken out of the store), "
                  f"{len(found.files)} study file(s) broken; the next `vdop-doe run` of the study redoes and "
                  "rewrites them")
