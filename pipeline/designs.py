@@ -20,7 +20,7 @@ from typing import Any, Callable, Mapping
 import numpy as np
 
 from model import MODEL_VERSION
-from model.params import SECTIONS, ParameterError, Pump, did_you_mean, section_dict, to_dict, with_overrides
+from model.params import ParameterError, Pump, did_you_mean, to_dict, with_overrides
 
 __all__ = ["DesignError", "Factor", "Case", "RunCase", "Design", "DESIGNS", "check_design",
            "design_size", "expand", "resolve_cases", "run_id_for", "salib_problem"]
@@ -341,7 +341,16 @@ def expand(name: str, options: Mapping[str, Any], factors: list[Factor], seed: i
 
 def _canonical(value: Any) -> Any:
     """Numbers as floats, tuples as lists, so 3000 and 3000.0 hash the same."""
-    if isinstance(value, bool) or value is None or isinstance(value, str):
+    kind = type(value)      # the plain types first: every run id walks a whole pump
+    if kind is float or kind is str or kind is bool or value is None:
+        return value
+    if kind is int:
+        return float(value)
+    if kind is dict:
+        return {str(k): _canonical(v) for k, v in value.items()}
+    if kind is list or kind is tuple:
+        return [_canonical(v) for v in value]
+    if isinstance(value, bool) or isinstance(value, str):
         return value
     if isinstance(value, (int, float, np.integer, np.floating)):
         return float(value)
@@ -362,42 +371,6 @@ def _json(value: Any) -> str:
     return json.dumps(value, sort_keys=True, separators=(",", ":"), allow_nan=False)
 
 
-def _numbers_json(values: Mapping[str, Any]) -> str | None:
-    """``_json(_canonical(values))`` of a flat mapping -- a pump section -- under plain keys, of
-    finite ints and floats (json writes a float as ``float.__repr__``), lists of them, strings,
-    booleans and None, written directly (json's general encoder is slower, and every run id pays it); None for
-    anything else (the general path writes it, or refuses it)."""
-    parts = []
-    for key in sorted(values):
-        if not (key.isascii() and key.isidentifier()):
-            return None
-        text = _scalar_json(values[key])
-        if text is None:
-            value = values[key]
-            if type(value) not in (list, tuple):
-                return None
-            items = [_scalar_json(v) if type(v) in (int, float) else None for v in value]
-            if None in items:
-                return None
-            text = "[" + ",".join(items) + "]"
-        parts.append(f'"{key}":{text}')
-    return "{" + ",".join(parts) + "}"
-
-
-def _scalar_json(value: Any) -> str | None:
-    kind = type(value)
-    if kind is float or kind is int:
-        value = float(value)
-        return float.__repr__(value) if math.isfinite(value) else None
-    if value is None:
-        return "null"
-    if kind is bool:
-        return "true" if value else "false"
-    if kind is str:
-        return json.dumps(value)
-    return None
-
-
 def _digest(payload: str) -> str:
     return hashlib.sha256(payload.encode()).hexdigest()[:16]
 
@@ -409,51 +382,16 @@ def _pump_params(pump: Pump) -> dict[str, Any]:
     return params
 
 
-class _RunIds:
-    """``run_id_for({"pump": _pump_params(pump), **context})`` of pumps derived from one base pump,
-    to the same digest, in a fraction of the time: the payload is the same JSON text put together
-    from pieces, and the pieces that do not change from run to run -- the context, and each
-    section the pump shares (the same object) with the base pump -- are encoded once.
-
-    The text is what ``json.dumps(..., sort_keys=True)`` writes: the keys of each object in
-    sorted order, ``"key":value`` joined by commas.
-    """
-
-    def __init__(self, base: Pump, context: Mapping[str, Any]):
-        self.base = base
-        self.context = {k: _json(v) for k, v in _canonical({**context, "model_version": MODEL_VERSION}).items()}
-        if "pump" in self.context:
-            raise ValueError("a run's context cannot have a 'pump' key")
-        self.keys = {name: json.dumps(name) for name in sorted(SECTIONS)}   # '"name"', in sorted order
-        self.shared = {name: self._section(base, name) for name in self.keys}
-
-    @staticmethod
-    def _section(pump: Pump, name: str) -> str | None:
-        values = section_dict(pump, name)
-        if values is None:
-            return None
-        text = _numbers_json(values)
-        return text if text is not None else _json(_canonical(values))
-
-    def __call__(self, pump: Pump) -> str:
-        parts = []
-        for name, key in self.keys.items():
-            same = getattr(pump, name) is getattr(self.base, name)
-            text = self.shared[name] if same else self._section(pump, name)
-            if text is not None:
-                parts.append(f"{key}:{text}")
-        top = {**self.context, "pump": "{" + ",".join(parts) + "}"}
-        return _digest("{" + ",".join(f"{json.dumps(k)}:{top[k]}" for k in sorted(top)) + "}")
-
-
 def resolve_cases(cases: list[Case], base_pump: Pump, context: Mapping[str, Any]) -> list[RunCase]:
     """Apply each case to the base pump and hash it with ``context`` (scenario, solver, ...).
 
     A combination the parameter checks reject (e.g. rotor + e_max >= ring radius from sampled
     values) becomes an invalid case, run later as a failed row with the checker's message.
     """
+    if "pump" in context:
+        raise ValueError("a run's context cannot have a 'pump' key")
+    shared = _canonical({**context, "model_version": MODEL_VERSION})   # run_id_for's payload but the pump
     resolved = []
-    run_id = _RunIds(base_pump, context)
     for case in cases:
         try:
             pump = with_overrides(base_pump, case.values)
@@ -461,7 +399,8 @@ def resolve_cases(cases: list[Case], base_pump: Pump, context: Mapping[str, Any]
             inputs = {"pump": _pump_params(base_pump), "overrides": case.values, **context}
             resolved.append(RunCase(case, run_id_for(inputs), None, str(err)))
             continue
-        resolved.append(RunCase(case, run_id(pump), pump))
+        payload = {**shared, "pump": _canonical(_pump_params(pump))}
+        resolved.append(RunCase(case, _digest(_json(payload)), pump))
     return resolved
 
 

@@ -240,19 +240,3 @@ def test_design_size_is_known_before_expanding(name, options):
         [ranged("spool.spring_rate", 2000, 6000), ranged("ring.spring_rate", 1e4, 3e4), ranged("spool.mass", 5e-3, 2e-2)]
     checked = check_design(name, options, factors)
     assert designs.design_size(name, checked, factors) == len(expand(name, checked, factors, 0))
-
-
-@pytest.mark.parametrize("values", [
-    {"a": 1, "b": 2.5, "c": -0.0, "d": 1e-300, "e": 1e16, "f": 123456789.123456789, "g": 3000},
-    {"flow_law": "combined", "note": 'a "quoted" é', "on": True, "off": False, "none": None},
-    {"coefficients": [-3.04e4, 4.566e8], "pair": (1, 2.0), "empty": []},
-    {"z": 0.1 + 0.2, "y": 2.0 ** -1074, "x": -1.7976931348623157e308},
-])
-def test_a_section_written_directly_is_the_canonical_json(values):
-    assert designs._numbers_json(values) == designs._json(designs._canonical(values))
-
-
-@pytest.mark.parametrize("values", [{"a": float("nan")}, {"a": float("inf")}, {"a": np.float64(1.0)},
-                                    {"a": [1.0, "x"]}, {"a": {"b": 1.0}}, {"not a key": 1.0}, {"a": [[1.0]]}])
-def test_what_is_not_plain_goes_the_general_way(values):
-    assert designs._numbers_json(values) is None
