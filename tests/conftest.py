@@ -30,15 +30,17 @@ def pytest_configure(config):
         reporter = config.pluginmanager.get_plugin("terminalreporter")
         (reporter.write_line if reporter is not None else print)(
             f"numba's cache is cold: a session of {PRECOMPILE_FROM} or more tests compiles the fast solver "
-            "first, two processes side by side (python -m model.precompile, ~1.5 min on 2 cores)")
+            "first (python -m model.precompile, a few minutes)")
 
 
 def pytest_collection_finish(session):
     """On a cold numba cache (a fresh clone, CI, edited kernels) compile the fast solver's entry
-    points in two processes side by side before the tests (``python -m model.precompile``:
-    ~1.5 min instead of ~2.5 min of compiling one after the other as the tests come to them).
+    points in one process before the tests (``python -m model.precompile``), so that the test
+    processes only load them: two processes writing entries of one function into numba's cache
+    at once can leave its index pointing at the wrong machine code (model/precompile.py).
     A few tests (``pytest -k ...``) are left to compile what they use.  The test processes take
-    a lock for it: one compiles, the others wait and find the cache filled.
+    a lock for it, in the cache folder itself (one lock per cache, not one per machine): one
+    compiles, the others wait and find the cache filled.
     VDOP_DOE_PRECOMPILE=0 skips it."""
     if len(session.items) < PRECOMPILE_FROM or os.environ.get("VDOP_DOE_PRECOMPILE") == "0":
         return
@@ -47,11 +49,13 @@ def pytest_collection_finish(session):
 
     from model import precompile
 
-    with open(Path(tempfile.gettempdir()) / "vdop-doe-precompile.lock", "a+") as lock:
+    cache = Path(os.environ.get("NUMBA_CACHE_DIR") or tempfile.gettempdir())
+    cache.mkdir(parents=True, exist_ok=True)
+    with open(cache / "vdop-doe-precompile.lock", "a+") as lock:
         fcntl.flock(lock.fileno(), fcntl.LOCK_EX)
         try:
             if not precompile.cached():
-                precompile.precompile(min(2, os.cpu_count() or 1))
+                precompile.precompile()
         finally:
             fcntl.flock(lock.fileno(), fcntl.LOCK_UN)
 

@@ -40,15 +40,15 @@ def test_a_filled_cache_loads_instead_of_compiling():
     """The suite's cache (filled by tests/conftest.py before a full session, else here): every
     entry point indexed, and a layout precompiled again only loads its code."""
     if not precompile.cached():
-        precompile.precompile(2)
+        precompile.precompile()
     assert precompile.cached()
-    took = precompile.precompile(1, ["gallery volume"])
+    took = precompile.precompile(["gallery volume"])
     assert set(took) == {"gallery volume"}
 
 
 def test_bad_arguments_are_refused_by_name():
     with pytest.raises(ValueError, match=r"unknown \['two states'\]; allowed: 4 states, spring chamber"):
-        precompile.precompile(1, ["two states"])
+        precompile.precompile(["two states"])
     with pytest.raises(SystemExit) as exit_:
-        precompile.main(["--jobs", "0"])
+        precompile.main(["--jobs", "2"])     # gone: one process (numba's cache takes no concurrent writers)
     assert exit_.value.code == 2
