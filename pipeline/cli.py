@@ -11,7 +11,6 @@ traceback).
 from __future__ import annotations
 
 import errno
-import gc
 import re
 import signal
 import sys
@@ -21,25 +20,15 @@ from importlib import metadata
 from pathlib import Path
 from typing import Annotated, Optional
 
-from . import zygote
-from .threads import one_thread
+import pandas as pd
+import typer
+from typer.core import TyperGroup
 
-one_thread()     # before numpy is loaded: the workers forked from this process inherit its BLAS pool
-# the command itself (`vdop-doe ...`, `python -m pipeline.cli ...`), not a program that imports this module
-_COMMAND = __name__ == "__main__" or (bool(sys.argv) and Path(sys.argv[0]).name == "vdop-doe")
-if _COMMAND and zygote.wanted(sys.argv):
-    zygote.start_now()   # `vdop-doe run`: the workers' zygote preloads on another core while this process imports
-    gc.disable()         # no garbage collection until the runs start (_collect_from_now)
-
-import pandas as pd  # noqa: E402
-import typer  # noqa: E402
-from typer.core import TyperGroup  # noqa: E402
-
-from . import store, texts, usage  # noqa: E402
-from .planning import run_matrix, unique_cases  # noqa: E402
-from .runner import OverviewOptions, run_checked, summary_lines  # noqa: E402
-from .store import CorruptFileError, LockError, PathError  # noqa: E402
-from .study import MAX_RUNS, MAX_SAMPLES, Study, StudyError, load_study, parse_overrides  # noqa: E402
+from . import store, texts, usage
+from .planning import run_matrix, unique_cases
+from .runner import OverviewOptions, run_checked, summary_lines
+from .store import CorruptFileError, LockError, PathError
+from .study import MAX_RUNS, MAX_SAMPLES, Study, StudyError, load_study, parse_overrides
 
 EXIT_OK, EXIT_FAILED_RUNS, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
 EXIT_ENVIRONMENT, EXIT_TERMINATED, EXIT_BUG = 3, 143, 70
@@ -124,16 +113,6 @@ class _Commands(TyperGroup):
             typer.echo("this is a bug in vdop-doe: please report it with the command line and the traceback "
                        "above (finished runs are kept)", err=True)
             raise typer.Exit(EXIT_BUG) from None
-
-
-def _collect_from_now() -> None:
-    """Python's garbage collector on again, for what is made from now on: ``vdop-doe run`` keeps
-    it off while it imports and expands the study -- hundreds of thousands of objects that live
-    as long as the command, which each full pass would traverse again before the first run is
-    handed out -- and freezes those (:func:`gc.freeze`) when the runs start."""
-    if not gc.isenabled():
-        gc.freeze()
-        gc.enable()
 
 
 def _lost_workers(err: BaseException) -> str | None:
@@ -276,7 +255,6 @@ def run(
             raise _fail(f"{study_file}: {err}") from None
     try:
         if layout is None:      # --out s3://bucket/prefix: the workers put the runs into the object store
-            _collect_from_now()
             outcome = run_study_objectstore(study, store_url, jobs=jobs, scheduler=scheduler, force=force,
                                             rerun_all=rerun_all, rerun_failed=rerun_failed, argv=sys.argv)
         else:
@@ -284,8 +262,7 @@ def run(
                                   rerun_all=rerun_all, rerun_failed=rerun_failed, backend=backend.value,
                                   recordings=not no_rrd, rrd_per_run=rrd_per_run or None,
                                   overview=OverviewOptions(max_runs=rrd_max_runs, decimate_to=rrd_decimate),
-                                  argv=sys.argv, scheduler=scheduler, workers_write=workers_write,
-                                  on_start=_collect_from_now)
+                                  argv=sys.argv, scheduler=scheduler, workers_write=workers_write)
     except (StudyError, LockError, StoreURLError) as err:
         raise _fail(str(err)) from None
     except _cluster_errors() as err:

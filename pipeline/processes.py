@@ -1,7 +1,6 @@
 """Whether a process runs, from outside it and without reaping it.
 
-This module imports nothing but :mod:`os`: the zygote's module (:mod:`pipeline.zygote`) uses it
-before numpy is loaded, and a worker uses it to watch the study's process.
+This module imports nothing but :mod:`os`: a worker uses it to watch the study's process.
 """
 from __future__ import annotations
 

@@ -13,14 +13,8 @@ import os
 import shlex
 import subprocess
 import sys
-import time
-from multiprocessing import context as mp_context
 
 import pytest
-from joblib.externals.loky import ProcessPoolExecutor
-
-from pipeline import backends, zygote
-from pipeline.study import load_study
 
 UNSHARE = ["unshare", "-m"] if os.geteuid() == 0 else ["unshare", "-r", "-m"]
 
@@ -34,8 +28,7 @@ def namespaces():
 
 
 def read_only(doe, folder, *args: str) -> subprocess.CompletedProcess:
-    """``vdop-doe ARGS`` with ``folder`` read-only (the command itself as ``python -m pipeline.cli``,
-    which starts the workers' zygote as ``vdop-doe`` does)."""
+    """``vdop-doe ARGS`` with ``folder`` read-only (the command itself as ``python -m pipeline.cli``)."""
     d = shlex.quote(str(folder))
     command = " ".join(shlex.quote(a) for a in (sys.executable, "-m", "pipeline.cli", *map(str, args)))
     script = f"mount --bind {d} {d} && mount -o remount,bind,ro {d} && exec {command}"
@@ -93,9 +86,9 @@ FLAG_SETS = (("--rerun-all",), ("--set", "seed=7"), ("--rerun-failed",), ("--set
 
 
 def test_a_run_into_a_read_only_folder_is_one_line_and_nothing_after(doe, namespaces, finished):
-    """The workers are started early (the zygote's warm-ups submitted from a thread of their own)
-    and stopped at once when the folder cannot be locked: before, loky's manager thread printed a
-    KeyError traceback after the line, in about half the tries (a race), so there are several."""
+    """The workers are started early (the start call sent to the pool) and stopped at once when the
+    folder cannot be locked: a call still on loky's queue at the shutdown made its manager thread
+    print a KeyError traceback after the line (a race), so there are several tries."""
     study, folder = finished
     before = digest(folder)
     for flags in FLAG_SETS:
@@ -105,40 +98,3 @@ def test_a_run_into_a_read_only_folder_is_one_line_and_nothing_after(doe, namesp
         assert done.stderr.count("\n") == 1, (flags, done.stderr)
         assert done.stderr.startswith("error: ") and "Read-only file system" in done.stderr
     assert digest(folder) == before
-
-
-class _SlowProcess(mp_context.ForkProcess):
-    def start(self):
-        time.sleep(0.3)       # as a worker of a zygote still preloading: the pool's first submit waits
-        super().start()
-
-
-class _SlowContext(mp_context.ForkContext):
-    Process = _SlowProcess
-
-
-def test_closing_the_early_pool_lets_no_warm_up_in_after(doe, monkeypatch):
-    """The race behind that traceback, made certain: the first warm-up submit is still starting
-    the workers (as it waits for the zygote) when the study stops.  No submit may start once
-    close() has begun -- one that did was the call loky's manager thread looked up after the
-    shutdown had dropped it."""
-    monkeypatch.setattr(zygote, "context", lambda: _SlowContext())
-    calls: list[float] = []
-    real = ProcessPoolExecutor.submit
-
-    def submit(self, fn, *args, **kwargs):
-        calls.append(time.monotonic())
-        return real(self, fn, *args, **kwargs)
-
-    monkeypatch.setattr(ProcessPoolExecutor, "submit", submit)
-    prestart = backends.Prestart(load_study(doe.write_study()), 2, "loky")
-    assert prestart.start == "zygote"
-    deadline = time.monotonic() + 10
-    while not calls and time.monotonic() < deadline:
-        time.sleep(0.001)
-    assert calls, "no warm-up submitted"
-    closing = time.monotonic()
-    prestart.close()
-    prestart._submitter.join(timeout=10)
-    assert not prestart._submitter.is_alive()
-    assert len(calls) == 1 and calls[0] < closing

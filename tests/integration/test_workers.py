@@ -14,7 +14,7 @@ import pandas as pd
 import psutil
 import pytest
 
-from pipeline import backends, runner, zygote
+from pipeline import backends, runner
 from pipeline.threads import ONE_THREAD_ENV
 
 # 8 runs of a four-step speed profile (~0.3 s each): long enough to stop the study mid-way
@@ -43,10 +43,10 @@ def start_study(doe, started):
     while not doe.stored_runs(records):
         assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
         time.sleep(0.01)
-    workers = main.children(recursive=True)               # and the zygote they are forked from
+    workers = main.children(recursive=True)               # and loky's resource tracker
     started.extend(workers)
     assert workers                                         # the runs are in worker processes
-    assert json.loads((records / "manifest.json").read_text())["execution"]["workers_start"] == "zygote"
+    assert json.loads((records / "manifest.json").read_text())["execution"]["workers_start"] == "fresh"
     return proc, workers, records
 
 
@@ -98,23 +98,18 @@ def test_jobs_above_the_number_of_runs_starts_no_idle_worker(doe, monkeypatch):
     assert asked == {"prestart": 3, "run loop": 3}
 
 
-def test_zygote_and_forked_workers_store_what_fresh_workers_store(doe):
-    """``vdop-doe run`` forks its workers from its zygote (pipeline.zygote; the manifest says so),
-    also when the user asks for BLAS threads: the zygote runs one.  Without the zygote
-    (VDOP_DOE_ZYGOTE=0) they are forked from the command's own process, unless that process runs
-    BLAS threads (a user's OPENBLAS_NUM_THREADS is kept there): then they start as fresh
-    interpreters with one thread.  All of them store the same runs, bit for bit."""
+def test_workers_store_the_same_runs_whatever_the_study_process_blas_threads(doe):
+    """The workers run one BLAS/OpenMP thread whatever the command's own environment says (the
+    pool passes it to them): a user's OPENBLAS_NUM_THREADS=4 changes no stored bit, and the
+    command's process itself keeps the user's setting (nothing is set on import)."""
     import subprocess
     import sys
 
     path = doe.write_study(factors={"spool.spring_rate": {"scale": [0.8, 1, 1.2]},
                                     "ring.spring_rate": {"scale": [0.5, 2]}}, solver="fast")
-    env = {k: v for k, v in doe.cli_env().items() if k not in ONE_THREAD_ENV and k != zygote.ENV_SWITCH}
+    env = {k: v for k, v in doe.cli_env().items() if k not in ONE_THREAD_ENV}
     folders = {}
-    for name, start, extra in (("zygote", "zygote", {}),
-                               ("zygote-threads", "zygote", {"OPENBLAS_NUM_THREADS": "4"}),
-                               ("fork", "fork", {zygote.ENV_SWITCH: "0"}),
-                               ("fresh", "fresh", {zygote.ENV_SWITCH: "0", "OPENBLAS_NUM_THREADS": "4"})):
+    for name, extra in (("default", {}), ("threads", {"OPENBLAS_NUM_THREADS": "4"})):
         done = subprocess.run([sys.executable, "-m", "pipeline.cli", "run", str(path), "--no-rrd", "--jobs", "2",
                                "--out", name], cwd=doe.tmp_path, env={**env, **extra}, capture_output=True,
                               text=True, timeout=300)
@@ -122,30 +117,30 @@ def test_zygote_and_forked_workers_store_what_fresh_workers_store(doe):
         assert done.stderr.count("Traceback") == 0, done.stderr
         folders[name] = doe.tmp_path / name / "small"
         manifest = json.loads((folders[name] / "manifest.json").read_text())
-        assert manifest["execution"]["workers_start"] == start, name
-    fresh = folders.pop("fresh")
-    for name, folder in folders.items():
-        pd.testing.assert_frame_equal(doe.comparable(pd.read_parquet(folder / "runs.parquet")),
-                                      doe.comparable(pd.read_parquet(fresh / "runs.parquet")), check_exact=True)
-        pd.testing.assert_frame_equal(doe.timeseries(folder), doe.timeseries(fresh), check_exact=True)
+        assert manifest["execution"]["workers_start"] == "fresh", name
+    pd.testing.assert_frame_equal(doe.comparable(pd.read_parquet(folders["threads"] / "runs.parquet")),
+                                  doe.comparable(pd.read_parquet(folders["default"] / "runs.parquet")),
+                                  check_exact=True)
+    pd.testing.assert_frame_equal(doe.timeseries(folders["threads"]), doe.timeseries(folders["default"]),
+                                  check_exact=True)
 
 
-def test_a_killed_zygote_or_worker_ends_the_study_with_exit_3_and_it_resumes(doe, started):
-    """Worker processes killed from outside (here: the zygote, which takes its workers' status
-    pipes along, or a worker) are an environment problem, not a bug: one line, exit 3, runs.parquet
-    rebuilt from the runs stored, no process left; the same command then finishes the study."""
-    for victim in ("zygote", "worker"):
+def test_a_killed_worker_ends_the_study_with_exit_3_and_it_resumes(doe, started):
+    """A worker process killed from outside (the out-of-memory killer, say) is an environment
+    problem, not a bug: one line, exit 3, runs.parquet rebuilt from the runs stored, no process
+    left; the same command then finishes the study."""
+    for victim in (0, 1):
         out = doe.tmp_path / "results" / "small"
         if out.exists():
             shutil.rmtree(out)
         proc, helpers, records = start_study(doe, started)
-        zygotes = [p for p in helpers if p.ppid() == proc.pid and "forkserver" in " ".join(p.cmdline())]
-        assert len(zygotes) == 1
-        workers = [p for p in helpers if p.ppid() == zygotes[0].pid]
-        (zygotes[0] if victim == "zygote" else workers[0]).kill()
+        workers = [p for p in helpers if p.ppid() == proc.pid and "resource_tracker" not in " ".join(p.cmdline())]
+        assert len(workers) == 2, [p.cmdline() for p in helpers]
+        workers[victim].kill()
         stdout, stderr = proc.communicate(timeout=60)
         assert proc.returncode == 3, stdout + stderr
         assert "a worker process ended unexpectedly" in stderr and "Traceback" not in stderr, stderr
+        assert stderr.count("\n") == 1, stderr
         table = pd.read_parquet(records / "runs.parquet")
         assert set(table["run_id"]) == doe.stored_runs(records)
         gone, alive = psutil.wait_procs(helpers, timeout=5)

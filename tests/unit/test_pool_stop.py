@@ -1,5 +1,6 @@
-"""Stopping a study's worker pool leaves no worker running (pipeline.backends._stop), and the
-process identities it relies on (pipeline.processes)."""
+"""Stopping a study's worker pool leaves no worker running (pipeline.backends._Pool.close), its
+workers run one BLAS thread, and the process identities a worker watches its study with
+(pipeline.processes)."""
 from __future__ import annotations
 
 import os
@@ -9,6 +10,7 @@ import sys
 import time
 
 from pipeline import backends, processes
+from pipeline.threads import ONE_THREAD_ENV
 
 
 def test_a_process_is_known_by_its_pid_and_start_time():
@@ -25,18 +27,57 @@ def test_a_process_is_known_by_its_pid_and_start_time():
     assert child.poll() == 0                              # reaped only now
 
 
-def test_stop_kills_the_workers_a_broken_pool_took_off_its_table_before_killing_them():
-    """loky fails a broken pool's calls first and only then takes each worker off its table and
-    kills it; the study's process stops the pool as soon as a call fails.  Here a worker is off
-    the table and alive (as in that window): _stop still kills it and waits until it is gone."""
-    executor, _, _ = backends._pool(2, best=False)
-    busy = [executor.submit(time.sleep, 60) for _ in range(2)]
-    pids = list(executor._processes)
-    assert len(pids) == 2 and all(processes.running(pid) for pid in pids)
-    executor._processes.pop(pids[0])                      # what loky's kill_workers does first
-    backends._stop(executor)
+def _pid_then_sleep(folder: str) -> None:
+    with open(os.path.join(folder, str(os.getpid())), "w"):
+        pass
+    time.sleep(60)
+
+
+def test_closing_the_pool_kills_busy_workers_and_returns_once_they_are_gone(tmp_path):
+    """Both workers are in a 60 s call: close() kills them, and when it returns neither runs
+    (a worker that ran on could store a run after runs.parquet is rebuilt)."""
+    pool = backends._Pool(2, None, "fast", None)
+    busy = [pool.submit(_pid_then_sleep, str(tmp_path)) for _ in range(2)]
+    deadline = time.monotonic() + 60
+    while len(list(tmp_path.iterdir())) < 2:
+        assert time.monotonic() < deadline and not any(f.done() for f in busy)
+        time.sleep(0.01)
+    pids = [int(p.name) for p in tmp_path.iterdir()]
+    assert all(processes.running(pid) for pid in pids)
+    t0 = time.monotonic()
+    pool.close()
+    assert time.monotonic() - t0 < 30                      # not the calls' 60 s
     assert not any(processes.running(pid) for pid in pids)
-    # the calls are failed by loky's manager thread once it sees its workers gone: soon after,
-    # not necessarily by the time _stop returns (a loaded machine, CI with two test processes)
     futures.wait(busy, timeout=30)
     assert all(f.done() for f in busy)
+    pool.close()                                          # a second close is a no-op
+
+
+def test_workers_run_one_blas_thread_whatever_this_process_has(monkeypatch):
+    """The pool gives its workers ONE_THREAD_ENV (the study's process keeps the user's own)."""
+    monkeypatch.setenv("OPENBLAS_NUM_THREADS", "4")
+    pool = backends._Pool(1, None, "fast", None)
+    try:
+        env = {var: pool.submit(os.getenv, var).result(timeout=120) for var in ONE_THREAD_ENV}
+    finally:
+        pool.close()
+    assert env == ONE_THREAD_ENV
+    assert os.environ["OPENBLAS_NUM_THREADS"] == "4"
+
+
+def test_closing_a_pool_at_once_after_its_calls_were_sent_leaves_loky_no_error(monkeypatch):
+    """As many calls as the run loop may have in flight (one a worker, and the start call) sent
+    to a pool whose workers are still starting, and the pool closed at once (a study stopped on
+    its first line): loky's manager thread raises nothing (before, a call still on the pool's
+    queue at the shutdown was a KeyError traceback on stderr)."""
+    import threading
+
+    errors = []
+    monkeypatch.setattr(threading, "excepthook", lambda args: errors.append(args.exc_type))
+    for _ in range(3):
+        pool = backends._Pool(2, None, "fast", None)
+        calls = [pool.submit(time.sleep, 30) for _ in range(pool.workers + 1)]
+        pool.close()
+        futures.wait(calls, timeout=30)
+        assert all(f.done() for f in calls)
+    assert errors == []

@@ -21,7 +21,6 @@ from pipeline.planning import plan
 from pipeline.runner import run_study
 from pipeline.store import StudyLayout
 from pipeline.study import load_study
-from pipeline.threads import ONE_THREAD_ENV
 from pipeline.worker import RunTask, execute
 
 
@@ -178,27 +177,39 @@ def test_measured_trace_gives_error_metrics(doe, small):
 
 def test_the_run_loop_runs_on_the_prestarted_workers(doe, small):
     """The warm-up is only worth it if the run loop's batches go to the processes that warmed up:
-    every batch is submitted to the prestarted pool, whose workers are the warmed ones, and the
-    pool is closed when the study ends."""
+    every batch is submitted to the prestarted pool, and the pool is closed when the study ends."""
     import os
 
     prestart = backends.Prestart(small, 2, "loky")
     warm = prestart.wait()
-    assert warm and os.getpid() not in warm and set(prestart.executor._processes) == warm
+    assert warm and os.getpid() not in warm
     submitted = []
-    submit = prestart.executor.submit
+    submit = prestart.pool.submit
 
     def spy(fn, *args):
         submitted.append(fn)
         return submit(fn, *args)
 
-    prestart.executor.submit = spy
+    prestart.pool.submit = spy
     layout = StudyLayout(doe.tmp_path / "out")
     done = run_study(small, layout, jobs=2, recordings=False, progress=None, prestart=prestart)
     assert done.executed == 3 and submitted == [worker.execute_batch] * 3     # a reference-solver run a batch
-    assert set(prestart.executor._processes) <= warm and not prestart.usable()     # the same workers, closed
+    assert not prestart.usable()                                              # closed
     manifest = store.read_manifest(layout)
-    assert manifest["execution"]["workers_start"] == prestart.start == ("fork" if backends.fork_safe() else "fresh")
+    assert manifest["execution"]["workers_start"] == prestart.start == "fresh"
+
+
+def test_prestarted_workers_leave_ctrl_c_to_the_study(small):
+    """A worker's initializer ran before its first call: it ignores SIGINT (the terminal's Ctrl-C
+    reaches every process of the command; the study's process stops its workers itself)."""
+    import signal
+
+    prestart = backends.Prestart(small, 1, "loky")
+    try:
+        assert prestart.pool.submit(signal.getsignal, signal.SIGINT).result(timeout=120) == signal.SIG_IGN
+    finally:
+        prestart.close()
+    assert signal.getsignal(signal.SIGINT) != signal.SIG_IGN          # this process keeps its own
 
 
 def test_prestart_only_for_a_loky_pool(small):
@@ -209,49 +220,16 @@ def test_prestart_only_for_a_loky_pool(small):
     assert backends.Prestart(small, 2, "dask").wait() == set()
 
 
-def test_workers_are_not_forked_from_a_process_with_other_threads(monkeypatch):
-    """A lock another thread holds at the fork stays locked in the child: any other thread, or a
-    library whose native state must not be forked, means fresh interpreters."""
-    import threading
-
-    stop = threading.Event()
-    other = threading.Thread(target=stop.wait, daemon=True)
-    other.start()
-    try:
-        assert not backends.fork_safe()
-    finally:
-        stop.set()
-        other.join()
-    monkeypatch.setitem(sys.modules, "rerun_bindings", object())
-    assert not backends.fork_safe()
-
-
-def test_the_cli_process_may_fork_its_workers():
-    """``vdop-doe`` asks for one BLAS thread before numpy loads (pipeline.threads), so once the CLI
-    is imported this process runs no thread but jemalloc's: its workers can be forked.  A user's
-    own OPENBLAS_NUM_THREADS is kept, and then the BLAS pool's threads rule forking out."""
-    import os
-    import subprocess
-
-    code = "import pipeline.cli, pipeline.backends as b; print(b.fork_safe())"
-    env = {k: v for k, v in os.environ.items() if k not in ONE_THREAD_ENV}
-    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True)
-    assert run.stdout.strip() == "True", run.stderr
-    env["OPENBLAS_NUM_THREADS"] = "4"
-    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True)
-    assert run.stdout.strip() == "False", run.stderr
-
-
 def test_a_finished_study_is_recognised_and_a_warm_up_is_closed(doe, small):
     layout = StudyLayout(doe.tmp_path / "out")
     assert not planning.probably_complete(small, layout)                     # nothing there yet
     prestart = backends.Prestart(small, 2, "loky")
     first = run_study(small, layout, jobs=2, recordings=False, progress=None, prestart=prestart)
-    assert first.executed == 3 and prestart._pending is None
+    assert first.executed == 3 and not prestart.usable()
     assert planning.probably_complete(small, layout)                         # so the CLI starts no workers
     prestart = backends.Prestart(small, 2, "loky")                           # had it started some anyway
     again = run_study(small, layout, jobs=2, recordings=False, progress=None, prestart=prestart)
-    assert again.executed == 0 and again.skipped == 3 and prestart._pending is None
+    assert again.executed == 0 and again.skipped == 3 and not prestart.usable()
     changed = load_study(doe.write_study(factors={"spool.spring_rate": {"scale": [1, 1.5]}}))
     assert not planning.probably_complete(changed, layout)                   # another study file
 
@@ -263,26 +241,6 @@ def test_the_manifest_lists_the_compiler_versions(doe, small):
     run_study(small, layout, jobs=1, backend="inline", recordings=False, progress=None)
     versions = store.read_manifest(layout)["versions"]
     assert versions["numba"] == metadata.version("numba") and versions["llvmlite"] == metadata.version("llvmlite")
-
-
-def test_a_staggered_warm_up_waits_for_the_go_signal_and_passes_it_on(small, monkeypatch):
-    """A forked worker beyond the cores left free warms up only once the study's process is done
-    expanding or another worker is warm (the go signal); a warm worker gives the signal."""
-    import threading
-
-    go = threading.Event()
-    monkeypatch.setattr(backends, "_GO", [go])
-    done = []
-    late = threading.Thread(target=lambda: done.append(backends._warm_worker(small.pump, small.solver, None, True)))
-    late.start()
-    late.join(0.5)
-    assert late.is_alive() and not done                    # waiting for the signal
-    go.set()
-    late.join(60)
-    assert done and not late.is_alive()
-    go.clear()
-    backends._warm_worker(small.pump, small.solver, None, False)  # not staggered: starts at once ...
-    assert go.is_set()                                             # ... and, warm, lets the others go
 
 
 def test_on_start_is_called_once_the_study_is_planned_and_before_the_first_run(doe, small):
