@@ -10,14 +10,11 @@ written here too.
 """
 from __future__ import annotations
 
-import dataclasses
-import hashlib
 import json
 import os
 import sys
 import time
 from dataclasses import dataclass, field
-from functools import lru_cache
 from pathlib import Path
 from typing import Any, Callable, Iterable, TextIO
 
@@ -30,6 +27,7 @@ from . import store
 from .backends import Prestart, outcomes, workers_start
 from .designs import RunCase
 from .manifest import build_manifest, utc_now
+from .overview_key import keep_overview_key, overview_key, unchanged_overview
 from .planning import design_table, plan, probably_complete, unique_cases, workers_for
 from .progress import Progress, compile_note
 from .store import StudyLayout
@@ -301,7 +299,7 @@ def write_study_overview(study: Study, layout: StudyLayout, cases: list[RunCase]
     thinned = options.decimate_to is None and len(ok) > options.max_runs
     key = overview_key(study.name, properties, options, thinned, steady, table, ok_ids,
                        [colour.get(r, 0.5) for r in ok_ids], records, layout)
-    kept = _unchanged_overview(layout, key)
+    kept = unchanged_overview(layout, key)
     if kept is not None:            # checked before rerun-sdk (a slow import) is imported
         return f"{layout.study_rrd.name} (up to date, not rewritten): {kept}"
 
@@ -330,7 +328,7 @@ def write_study_overview(study: Study, layout: StudyLayout, cases: list[RunCase]
         timeline=timeline)
     note = f"{layout.study_rrd.name}: {summary.note}"
     if not broken:      # a run left out now is redone next time, and the overview with it
-        _keep_overview_key(layout, key, summary.note)
+        keep_overview_key(layout, key, summary.note)
     if broken:
         note += (f"\n{len(broken)} run(s) with a corrupted stored time series left out and removed "
                  f"({', '.join(broken[:3])}{' ...' if len(broken) > 3 else ''}): the next run of the study redoes them")
@@ -348,87 +346,3 @@ class OverviewOptions:
     decimate_to: int | None = None
     bands: bool | None = None
     band_samples: int | None = None
-
-
-# ----------------------------------------------------------------------------- study.rrd, up to date?
-# A plain ``vdop-doe run`` of a complete study rewrites study.rrd only when something it shows
-# has changed: writing it means reading every run's series again (docs/performance.md).  The key
-# digests everything the recording is made of; ``.study.rrd.key`` beside it holds the key, the
-# size and modification time study.rrd had when it was written, and its note.  Any difference
-# (a run added or redone, a batch file rewritten, another option, a new version of this code, a
-# study.rrd replaced or removed by hand) writes study.rrd again.
-
-OVERVIEW_KEY_FORMAT = "vdop-doe study.rrd key 1"
-# the code study.rrd is made by: an edit of any of these files makes every overview stale
-_OVERVIEW_CODE = ("recording/__init__.py", "recording/bands.py", "recording/layout.py", "recording/writing.py",
-                  "runner.py", "store.py", "batches.py")
-
-
-@lru_cache(maxsize=1)
-def _overview_code_digest() -> str:
-    from importlib import metadata
-
-    import model
-    import pyarrow
-
-    h = hashlib.sha256()
-    here = Path(__file__).resolve().parent
-    for name in _OVERVIEW_CODE:
-        h.update(name.encode() + b"\0" + (here / name).read_bytes() + b"\0")
-    h.update((Path(model.__file__).resolve().parent / "system.py").read_bytes())   # the output columns
-    versions = (installed_versions(), metadata.version("rerun-sdk"), pd.__version__, pyarrow.__version__)
-    h.update(json.dumps(versions).encode())
-    return h.hexdigest()
-
-
-def overview_key(study_name: str, properties: dict[str, Any], options: "OverviewOptions", thinned: bool,
-                 steady: bool, table: pd.DataFrame, run_ids: list[str], colours: list[float],
-                 records: dict[str, dict[str, Any]], layout: StudyLayout) -> str:
-    """A digest of what study.rrd is made of: the code and versions, the study's name, properties
-    and overview options, the whole run table (every value, column names and types), and for each
-    run drawn its colour, batch file and row group, and each such file's size and modification
-    time (a file rewritten in place changes them)."""
-    h = hashlib.sha256()
-    where = [(r, colours[i], records.get(r, {}).get("series_file"), records.get(r, {}).get("row_group"))
-             for i, r in enumerate(run_ids)]
-    files = sorted({w[2] for w in where if w[2]})
-    stats = []
-    for name in files:
-        try:
-            st = (layout.timeseries_dir / name).stat()
-            stats.append((name, st.st_size, st.st_mtime_ns))
-        except OSError:
-            stats.append((name, None, None))
-    head = [OVERVIEW_KEY_FORMAT, _overview_code_digest(), study_name, properties, dataclasses.asdict(options),
-            thinned, steady, list(map(str, table.columns)), list(map(str, table.dtypes)), where, stats]
-    h.update(json.dumps(head, default=str, separators=(",", ":")).encode())
-    if len(table):
-        h.update(pd.util.hash_pandas_object(table, index=False).to_numpy().tobytes())
-    return h.hexdigest()
-
-
-def _rrd_stat(layout: StudyLayout) -> list[int] | None:
-    try:
-        st = layout.study_rrd.stat()
-    except OSError:
-        return None
-    return [st.st_size, st.st_mtime_ns]
-
-
-def _unchanged_overview(layout: StudyLayout, key: str) -> str | None:
-    """The note of study.rrd when it was written with this ``key`` and is the same file still; else None."""
-    try:
-        kept = json.loads(layout.study_rrd_key.read_text(encoding="utf-8"))
-    except (OSError, ValueError):
-        return None
-    if not isinstance(kept, dict) or kept.get("key") != key or not isinstance(kept.get("note"), str):
-        return None
-    stat = _rrd_stat(layout)
-    return kept["note"] if stat is not None and kept.get("study_rrd") == stat else None
-
-
-def _keep_overview_key(layout: StudyLayout, key: str, note: str) -> None:
-    stat = _rrd_stat(layout)
-    if stat is not None:
-        store.atomic_write(layout.study_rrd_key, lambda tmp: tmp.write_text(
-            json.dumps({"format": OVERVIEW_KEY_FORMAT, "key": key, "study_rrd": stat, "note": note}), encoding="utf-8"))
