@@ -65,10 +65,12 @@ from model.params import ParameterError, Pump, did_you_mean, get_value, load_pum
 from model.profiles import ProfileError, SteadySpeeds, profile_from_dict
 from model.system import OUTPUT_UNITS
 
-from . import store
+from . import execution, store
+from .designs import Case, resolve_cases
+from .planning import unique_cases
 from .progress import FitProgress, compile_note
-from .study import (MEASURED_COLUMNS, SAFE_NAME, ScalarChecks, Study, StudyError, _is_number, _resolve,
-                    read_study_yaml)
+from .study import (MEASURED_COLUMNS, SAFE_NAME, ScalarChecks, Study, StudyError, is_number, read_study_yaml,
+                    resolve_path)
 
 __all__ = ["CalibrationError", "Calibration", "Parameter", "Target", "FitResult", "load_calibration",
            "calibrate", "write_fitted_pump", "write_outputs", "report_markdown", "CALIBRATION_KEYS", "UNITS"]
@@ -262,11 +264,11 @@ class _Loader(ScalarChecks):
             except ProfileError as err:
                 raise self.error(where, str(err)) from None
             rate = spec.get("output_rate_hz", 10.0)
-            if not _is_number(rate) or rate <= 0:
+            if not is_number(rate) or rate <= 0:
                 raise self.error(f"{where}.output_rate_hz", f"got {rate!r}; allowed: a number > 0 [Hz]")
             raw_profile = dict(spec["profile"])
             if raw_profile.get("kind") == "table" and "path" in raw_profile:
-                raw_profile["path"] = str(_resolve(self.source, raw_profile["path"]))
+                raw_profile["path"] = str(resolve_path(self.source, raw_profile["path"]))
             out[name] = {"profile": profile, "raw": raw_profile, "output_rate_hz": float(rate)}
         return out
 
@@ -290,7 +292,7 @@ class _Loader(ScalarChecks):
                     raise self.error(f"{where}.{k}", "unknown key; allowed: " + ", ".join(PARAMETER_KEYS)
                                      + did_you_mean(k, PARAMETER_KEYS))
             bounds = spec.get("bounds")
-            if (not isinstance(bounds, list) or len(bounds) != 2 or not all(_is_number(b) for b in bounds)
+            if (not isinstance(bounds, list) or len(bounds) != 2 or not all(is_number(b) for b in bounds)
                     or not bounds[0] < bounds[1]):
                 raise self.error(f"{where}.bounds", f"got {bounds!r}; allowed: [lo, hi] numbers with lo < hi (SI)")
             scale = spec.get("scale", "linear")
@@ -300,7 +302,7 @@ class _Loader(ScalarChecks):
             if scale == "log" and bounds[0] <= 0:
                 raise self.error(f"{where}.bounds", f"got {bounds!r}; allowed for scale log: 0 < lo < hi")
             start = spec.get("start")
-            if start is not None and (not _is_number(start) or not bounds[0] <= start <= bounds[1]):
+            if start is not None and (not is_number(start) or not bounds[0] <= start <= bounds[1]):
                 raise self.error(f"{where}.start", f"got {start!r}; allowed: a number within bounds {bounds}")
             for v in bounds:
                 try:
@@ -353,7 +355,7 @@ class _Loader(ScalarChecks):
                                     "column> (with at_rpm or at_s), measured: <CSV path>")
         kind = kinds[0]
         weight = spec.get("weight", 1.0)
-        if not _is_number(weight) or weight <= 0:
+        if not is_number(weight) or weight <= 0:
             raise self.error(f"{where}.weight", f"got {weight!r}; allowed: a number > 0")
         overrides = self._overrides(f"{where}.overrides", spec.get("overrides"), pump)
         ratio_to = spec.get("ratio_to")
@@ -387,14 +389,14 @@ class _Loader(ScalarChecks):
             if steady:
                 at_rpm = spec.get("at_rpm")
                 speeds = scenarios[scenario]["profile"].speeds_rpm
-                if "at_s" in spec or not _is_number(at_rpm) or float(at_rpm) not in speeds:
+                if "at_s" in spec or not is_number(at_rpm) or float(at_rpm) not in speeds:
                     raise self.error(f"{where}.at_rpm", f"got {at_rpm!r}; allowed for steady scenario {scenario!r}: "
                                                         "one of its speeds_rpm " + str(list(speeds)))
                 at_rpm = float(at_rpm)
             else:
                 at_s = spec.get("at_s")
                 duration = scenarios[scenario]["profile"].duration_s
-                if "at_rpm" in spec or not _is_number(at_s) or not 0 <= at_s <= duration:
+                if "at_rpm" in spec or not is_number(at_s) or not 0 <= at_s <= duration:
                     raise self.error(f"{where}.at_s", f"got {at_s!r}; allowed for time scenario {scenario!r}: "
                                                       f"a time in [0, {duration:g}] s")
                 at_s = float(at_s)
@@ -406,7 +408,7 @@ class _Loader(ScalarChecks):
             suffix, units = _units_of(quantity) if ratio_to is None else ("ratio", UNITS["ratio"])
             unit = spec.get("unit")
             value = spec.get("value")
-            if not _is_number(value):
+            if not is_number(value):
                 raise self.error(f"{where}.value", f"got {value!r}; allowed: a finite number (in unit)")
         if unit not in units:
             raise self.error(f"{where}.unit", f"got {unit!r}; allowed for {quantity if ratio_to is None else 'a ratio'}: "
@@ -415,7 +417,7 @@ class _Loader(ScalarChecks):
         norm = spec.get("norm")
         if norm is None:
             norm = 1.0 if kind == "measured" and unit == "pu" else (abs(value) if kind != "measured" else None)
-        if norm is None or not _is_number(norm) or norm <= 0:
+        if norm is None or not is_number(norm) or norm <= 0:
             raise self.error(f"{where}.norm", f"got {norm!r}; allowed: a number > 0 in {unit} (needed when the value "
                                               "is 0, or for a measured trace in a unit other than pu)")
         name = spec.get("name")
@@ -442,11 +444,11 @@ class _Loader(ScalarChecks):
             if key not in allowed:
                 raise self.error(f"{where}.{key}", "unknown parameter key; allowed: a numeric pump parameter"
                                  + did_you_mean(key, allowed))
-            if isinstance(spec, dict) and list(spec) == ["scale"] and _is_number(spec["scale"]) and spec["scale"] > 0:
+            if isinstance(spec, dict) and list(spec) == ["scale"] and is_number(spec["scale"]) and spec["scale"] > 0:
                 if get_value(pump, key) is None:
                     raise self.error(f"{where}.{key}.scale", f"the base value of {key} is null; give a value instead")
                 out[key] = ("scale", float(spec["scale"]))
-            elif _is_number(spec):
+            elif is_number(spec):
                 try:
                     with_overrides(pump, {key: float(spec)})
                 except ParameterError as err:
@@ -460,7 +462,7 @@ class _Loader(ScalarChecks):
         if not isinstance(value, str):
             raise self.error(where, f"got {value!r}; allowed: a CSV path with columns time_s and gallery_pressure_pa "
                                     "(or gallery_pressure_bar)")
-        path = _resolve(self.source, value)
+        path = resolve_path(self.source, value)
         if not path.is_file():
             raise self.error(where, f"{value!r} -> {path} does not exist")
         try:
@@ -492,7 +494,7 @@ class _Loader(ScalarChecks):
             if kind is int and (isinstance(value, bool) or not isinstance(value, int) or value < (0 if key == "starts"
                                                                                                else 1)):
                 raise self.error(f"fit.{key}", f"got {value!r}; allowed: an integer >= {0 if key == 'starts' else 1}")
-            if kind is float and (not _is_number(value) or not 0 < value < 1):
+            if kind is float and (not is_number(value) or not 0 < value < 1):
                 raise self.error(f"fit.{key}", f"got {value!r}; allowed: a number in (0, 1)")
             if kind is bool and not isinstance(value, bool):
                 raise self.error(f"fit.{key}", f"got {value!r}; allowed: true or false")
@@ -505,7 +507,7 @@ class _Loader(ScalarChecks):
 
     def _timeout(self) -> float | None:
         value = self.data.get("timeout_s")
-        if value is not None and (not _is_number(value) or value <= 0):
+        if value is not None and (not is_number(value) or value <= 0):
             raise self.error("timeout_s", f"got {value!r}; allowed: a number > 0 [s] or null")
         return None if value is None else float(value)
 
@@ -517,9 +519,8 @@ class Evaluator:
     """Residuals of parameter vectors (unit cube); each batch of points is one set of runs.
 
     The runs of one scenario are the cases of a list-design study (the pump with the point's
-    values and a target's overrides) resolved, planned and executed by the study machinery
-    (:func:`pipeline.designs.resolve_cases`, :func:`pipeline.planning.plan`,
-    :func:`pipeline.worker.execute_batch` on a :data:`pipeline.backends.BACKENDS` backend) in
+    values and a target's overrides) resolved (:func:`pipeline.designs.resolve_cases`), planned
+    and executed by the execution service (:mod:`pipeline.execution`, as ``vdop-doe run``) in
     ``root/runs/<scenario>/``.  A run id is the hash of the resolved pump and scenario, so a point
     asked for again (here, or by a later invocation) reuses its finished run.
     """
@@ -607,11 +608,6 @@ class Evaluator:
             description=f"calibration {self.cal.name}: runs of scenario {scenario}", raw={})
 
     def _run_scenario(self, scenario: str, cases: Mapping[str, Mapping[str, float]]):
-        from .backends import BACKENDS
-        from .designs import Case, resolve_cases
-        from .planning import plan, unique_cases
-        from .worker import RunTask
-
         known = self.run_cases[scenario]
         new = [Case(len(known) + i, label, dict(values)) for i, (label, values) in enumerate(cases.items())
                if label not in known]
@@ -622,16 +618,14 @@ class Evaluator:
         with store.study_lock(layout):
             layout.make_dirs()
             records = store.trusted_records(layout, [rc.run_id for rc in batch])
-            todo = plan(batch, records, timeout_s=study.timeout_s)
-            if todo:
-                scen = study.simulation_scenario()
-                tasks = [RunTask(rc, scen, study.solver, study.solver_options, study.timeout_s, None, layout, False,
-                                 os.getpid()) for rc in todo]     # workers exit when this process is gone
-                runs = BACKENDS[self.backend](tasks, self.jobs)
-                for _ in runs:
-                    self.runs_executed += 1
-                    if self.progress is not None:
-                        self.progress.update(self.evaluations, self.runs_executed, self.best_cost)
+            tasks = execution.plan_tasks(study, batch, records, layout,
+                                         owner_pid=os.getpid())     # workers exit when this process is gone
+            if tasks:
+                # a local Dask cluster's workers write into the folder themselves, as before
+                ran = execution.run_tasks(tasks, self.jobs, self.backend, on_outcome=self._ran_one, layout=layout,
+                                          workers_write=True)
+                if ran.interrupted:     # Ctrl-C ends the fit (the runs stored so far are kept)
+                    raise KeyboardInterrupt
                 records = store.trusted_records(layout, [rc.run_id for rc in batch])
         out = {}
         for label in cases:
@@ -642,15 +636,20 @@ class Evaluator:
                                       partial(store.read_series, layout, record) if has_series else None)
         return out
 
+    def _ran_one(self, _: Any) -> None:
+        self.runs_executed += 1
+        if self.progress is not None:
+            self.progress.update(self.evaluations, self.runs_executed, self.best_cost)
+
     def write_tables(self) -> None:
         """runs.parquet of every run this invocation used, per scenario (``vdop-doe show`` reads it)."""
         for scenario, known in self.run_cases.items():
             layout = self.layouts[scenario]
             cases = list(known.values())
             records = store.trusted_records(layout, [rc.run_id for rc in cases])
-            base = {k: get_value(self.cal.pump, k) for rc in cases for k in rc.case.values}
+            table = execution.runs_table(self.studies[scenario], cases, records)
             with store.study_lock(layout):
-                store.write_table(layout.runs_parquet, store.runs_table(cases, records, base))
+                store.write_table(layout.runs_parquet, table)
 
     # -- residuals ----------------------------------------------------------------------------
 

@@ -27,26 +27,24 @@ import contextlib
 import io
 import json
 import logging
-import os
-import sys
 import time
 import uuid
 from itertools import islice
 from pathlib import Path
-from typing import Any, Callable, Iterable, Iterator, TextIO
+from typing import Any, Callable, Iterable, Iterator
 from urllib.parse import urlparse
 
 import pandas as pd
 
 from . import batches, store
-from .backends import batched
+from .planning import batched
+from .store import StudyLayout
 from .threads import ONE_THREAD_ENV
 from .worker import (Computed, RunOutcome, RunTask, VersionMismatch, compute_batch, execute_batch, installed_versions,
                      store_computed, version_mismatch_text)
-from .store import StudyLayout
 
-__all__ = ["ClusterError", "StoreURLError", "VersionMismatch", "outcomes", "connect", "split_out", "ObjectStore", "run_study_objectstore",
-           "WORKER_WAIT_S"]
+__all__ = ["ClusterError", "StoreURLError", "VersionMismatch", "outcomes", "connect", "split_out", "ObjectStore",
+           "archive_and_restore", "trusted_objects", "put_table", "put_manifest", "WORKER_WAIT_S"]
 
 WORKER_WAIT_S = 60.0        # how long a study waits for the first worker of an existing cluster
 CONNECT_TIMEOUT_S = 30.0
@@ -176,12 +174,20 @@ def _stream(client: Any, fn: Callable, tasks: Iterable[tuple[RunTask, ...]]) -> 
 
 
 def outcomes(tasks: list[RunTask], jobs: int, scheduler: str | None, *, layout: StudyLayout | None = None,
-             workers_write: bool = False) -> Iterator[RunOutcome]:
+             workers_write: bool = False, records: dict[str, dict[str, Any]] | None = None) -> Iterator[RunOutcome]:
     """Run ``tasks`` on a Dask cluster; each outcome once its run is stored.  ``workers_write``:
-    the workers store the runs themselves (:func:`pipeline.worker.execute_batch` into a folder they
-    share); otherwise this process stores what they send back into ``layout``."""
+    the workers store the runs themselves -- into the object store of the tasks' ``store_url``
+    (each run's record also put into ``records``), else with :func:`pipeline.worker.execute_batch`
+    into a folder they share; otherwise this process stores what they send back into ``layout``."""
     with connect(scheduler, jobs) as client:
         groups = batched(tasks, max(1, sum(client.nthreads().values())))
+        if workers_write and tasks[0].store_url is not None:
+            for computed in _stream(client, _compute_and_put, groups):
+                for record, done in zip(computed.records, computed.outcomes):
+                    if records is not None:
+                        records[record["run_id"]] = record
+                    yield done
+            return
         if workers_write:
             for done in _stream(client, execute_batch, groups):
                 yield from done
@@ -260,6 +266,11 @@ def _compute_and_put(tasks: tuple[RunTask, ...]) -> Computed:
     return Computed((), computed.records)
 
 
+def put_table(target: ObjectStore, name: str, table: pd.DataFrame) -> None:
+    """``table`` as the Parquet object ``name`` of ``target`` (design.parquet, runs.parquet)."""
+    target.put(name, _table_bytes(table))
+
+
 def _table_bytes(table: pd.DataFrame) -> bytes:
     buffer = io.BytesIO()
     table.to_parquet(buffer, index=False, write_page_checksum=True)
@@ -285,7 +296,7 @@ def _batch_index(target: ObjectStore, sub: str) -> dict[str, tuple[int, list[dic
     return out
 
 
-def _trusted(target: ObjectStore, run_ids: list[str]) -> dict[str, dict[str, Any]]:
+def trusted_objects(target: ObjectStore, run_ids: list[str]) -> dict[str, dict[str, Any]]:
     """Records of ``run_ids`` in readable batch objects (the newest copy of a run stored twice)."""
     copies = batches.newest((name, written, records)
                             for name, (written, records) in _batch_index(target, "timeseries").items())
@@ -313,7 +324,7 @@ def _split_object(target: ObjectStore, src: str, dst: str, name: str, moving: se
     return n
 
 
-def _archive_and_restore(target: ObjectStore, current: set[str]) -> tuple[int, int]:
+def archive_and_restore(target: ObjectStore, current: set[str]) -> tuple[int, int]:
     """Runs no longer in the design move to archive/, archived runs of the design move back
     (batch objects with runs of both kinds are split); nothing is deleted.  Per-run objects of
     earlier versions are moved to archive/ by name.  Counts are of runs, each once (a run stored
@@ -331,7 +342,7 @@ def _archive_and_restore(target: ObjectStore, current: set[str]) -> tuple[int, i
         if leaving and _split_object(target, "timeseries", "archive/timeseries", name, leaving):
             archived |= leaving
     target.invalidate()
-    have = set(_trusted(target, sorted(current)))
+    have = set(trusted_objects(target, sorted(current)))
     for name, (_, records) in _batch_index(target, "archive/timeseries").items():
         coming = {r["run_id"] for r in records} & current - have
         if coming and _split_object(target, "archive/timeseries", "timeseries", name, coming):
@@ -341,90 +352,6 @@ def _archive_and_restore(target: ObjectStore, current: set[str]) -> tuple[int, i
     return len(archived), len(restored)
 
 
-def run_study_objectstore(study: Any, url: str, *, jobs: int | None = None, scheduler: str | None = None,
-                          force: bool = False, rerun_all: bool = False, rerun_failed: bool = False,
-                          progress: TextIO | None = sys.stderr,
-                          argv: list[str] | None = None) -> Any:
-    """:func:`pipeline.runner.run_study` into an object store: the study's folder is
-    ``url/<name>``, the workers put the runs there, this process puts design.parquet, runs.parquet
-    and manifest.json.  No recordings (a viewer reads local files: copy the folder down and run
-    the study there without ``--no-rrd`` to add them).  There is no lock in an object store: one
-    study process per folder at a time.  The design check that ``load_study(..., expand=False)``
-    skipped comes first (:func:`pipeline.study.check_runs`, which raises ``StudyError``)."""
-    from model.params import get_value
-
-    from . import runner
-    from .manifest import build_manifest, utc_now
-    from .planning import design_table, plan, unique_cases, workers_for
-    from .progress import Progress
-    from .study import check_runs
-
-    check_runs(study)
-    started_at, t0 = utc_now(), time.perf_counter()
-    target = ObjectStore(f"{url}/{study.name}")
-    all_cases = study.run_cases()
-    cases = unique_cases(all_cases)
-    jobs = jobs if jobs is not None else study.jobs
-    layout = StudyLayout(Path(study.name))       # names only: nothing is written through it
-    previous = json.loads(target.get("manifest.json") or b"null")
-    source = ((previous or {}).get("study") or {}).get("source")
-    if source and source != str(study.source) and not force:
-        raise store.OtherStudyError(f"{target.url} holds the runs of another study file, {source}; allowed: --force "
-                                    f"to write {study.source} into it (the runs both share are kept), or another "
-                                    "name or --out")
-    current = {rc.run_id for rc in cases}
-    archived, restored = _archive_and_restore(target, current)
-    target.put("design.parquet", _table_bytes(design_table(all_cases)))
-    records = _trusted(target, [rc.run_id for rc in cases])
-    todo = plan(cases, records, rerun_all=rerun_all, rerun_failed=rerun_failed, timeout_s=study.timeout_s)
-    scenario = study.simulation_scenario()
-    tasks = [RunTask(rc, scenario, study.solver, study.solver_options, study.timeout_s, study.measured, layout,
-                     False, None if scheduler else os.getpid(), installed_versions(), target.url) for rc in todo]
-    workers = workers_for(jobs, len(tasks))
-    outcome = runner.StudyOutcome(len(cases), 0, len(cases) - len(todo), pd.DataFrame(), 0.0,
-                                  duplicates=len(all_cases) - len(cases), archived=archived, restored=restored)
-    meter = Progress(study.name, len(cases), outcome.skipped, progress, workers=workers) if progress else None
-    manifest = build_manifest(study, layout, started_at, argv, "dask", workers)
-    manifest["execution"].update(scheduler=scheduler or "local", workers_write=True, store=target.url)
-    manifest["layout"] = {k: v for k, v in manifest["layout"].items() if k not in ("recordings", "study_recording")}
-    _put_manifest(target, {**manifest, "complete": False})
-    complete = False
-    try:
-        for computed in _stream_or_empty(tasks, workers, scheduler):
-            for record, done in zip(computed.records, computed.outcomes):
-                records[record["run_id"]] = record
-                outcome.executed += 1
-                if meter:
-                    meter.update(done)
-        complete = True
-    except KeyboardInterrupt:
-        outcome.interrupted = True
-    finally:
-        if meter:
-            meter.close()       # the terminal's progress bar ends here, whatever happened
-        base = {f.key: f.base for f in study.factors}
-        for rc in cases:
-            for key in rc.case.values:
-                base.setdefault(key, get_value(study.pump, key))
-        outcome.table = store.runs_table(cases, records, base)
-        target.put("runs.parquet", _table_bytes(outcome.table))
-        outcome.wall_s = time.perf_counter() - t0
-        counts = outcome.table["status"].value_counts().to_dict() if len(outcome.table) else {}
-        _put_manifest(target, {
-            **manifest, "complete": complete and len(outcome.table) == len(cases), "finished_at": utc_now(),
-            "timings": {"wall_s": outcome.wall_s, "runs_executed": outcome.executed, "runs_skipped": outcome.skipped},
-            "runs": {"total": len(cases), "stored": len(outcome.table), "by_status": counts,
-                     "duplicates_dropped": outcome.duplicates}})
-    outcome.notes.append(f"results in {target.url} (no recordings in an object store)")
-    return outcome
-
-
-def _stream_or_empty(tasks: list[RunTask], jobs: int, scheduler: str | None) -> Iterator[Computed]:
-    if not tasks:
-        return
-    with connect(scheduler, jobs) as client:
-        yield from _stream(client, _compute_and_put, batched(tasks, max(1, sum(client.nthreads().values()))))
-
-
-def _put_manifest(target: ObjectStore, manifest: dict[str, Any]) -> None:
+def put_manifest(target: ObjectStore, manifest: dict[str, Any]) -> None:
+    """manifest.json of the study folder ``target``."""
     target.put("manifest.json", (json.dumps(store._jsonable(manifest), indent=2, allow_nan=False) + "\n").encode())

@@ -1,5 +1,6 @@
 """Planning: which runs execute now (:func:`plan`), the design's distinct runs, the workers
-worth starting, and whether the last invocation already finished this study.
+worth starting, the batches a worker takes at a time (:func:`batched`), and whether the last
+invocation already finished this study.
 """
 from __future__ import annotations
 
@@ -8,14 +9,19 @@ import os
 import pandas as pd
 
 from model import MODEL_VERSION
+from model.profiles import SteadySpeeds
 
 from . import store
 from .designs import RunCase
 from .manifest import study_hashes
 from .store import StudyLayout
 from .study import Study
+from .worker import RunTask
 
-__all__ = ["design_table", "plan", "probably_complete", "run_matrix", "unique_cases", "workers_for"]
+__all__ = ["design_table", "plan", "probably_complete", "run_matrix", "unique_cases", "workers_for", "batched",
+           "MAX_BATCH"]
+
+MAX_BATCH = 64          # runs of the fast solver a worker takes at a time (and stores in one file)
 
 
 def plan(run_cases: list[RunCase], records: dict[str, dict], *, rerun_all: bool = False, rerun_failed: bool = False,
@@ -58,6 +64,27 @@ def workers_for(jobs: int, runs: int) -> int:
     """Workers worth starting for ``runs`` runs: ``jobs`` (-1: every core), at most one per run."""
     wanted = jobs if jobs > 0 else (os.cpu_count() or 1)
     return max(1, min(wanted, runs))
+
+
+def batched(tasks: list[RunTask], jobs: int) -> list[tuple[RunTask, ...]]:
+    """Consecutive runs in batches a worker takes at a time: the fast solver's up to
+    :data:`MAX_BATCH`, but at least ~4 batches per worker so that they share the work evenly to
+    the end; the reference solver's (seconds a run) one at a time, as before."""
+    if not tasks:
+        return []
+    workers = max(1, jobs if jobs > 0 else (os.cpu_count() or 1))
+    size = 1
+    if tasks[0].solver == "fast" or isinstance(tasks[0].scenario.profile, SteadySpeeds):
+        size = max(1, min(MAX_BATCH, -(-len(tasks) // (4 * workers))))
+    # each worker's first batch is one run, so that the first result is stored the moment a
+    # worker is warm (one run's work, not a whole batch's)
+    sizes = [1] * workers
+    out, i = [], 0
+    while i < len(tasks):
+        n = sizes.pop(0) if sizes else size
+        out.append(tuple(tasks[i:i + n]))
+        i += n
+    return out
 
 
 def probably_complete(study: Study, layout: StudyLayout) -> bool:

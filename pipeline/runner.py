@@ -1,8 +1,9 @@
 """Run a study: the orchestration of one invocation, resume, and the study's summary files.
 
-The runs to execute are planned (:mod:`pipeline.planning`), executed on a backend
-(:mod:`pipeline.backends`; one run: :mod:`pipeline.worker`) with a progress line
-(:mod:`pipeline.progress`).  Finished runs are skipped on the next invocation because their
+The runs to execute are planned, executed on a backend and recorded by the execution service
+(:mod:`pipeline.execution`; one run: :mod:`pipeline.worker`) with a progress line
+(:mod:`pipeline.progress`), into a folder (:func:`run_study`) or an object store
+(:func:`run_study_objectstore`).  Finished runs are skipped on the next invocation because their
 records exist; ``runs.parquet`` is rebuilt from the records at the end of every invocation (also
 after Ctrl-C or an error), so it never depends on worker count, completion order or on having
 resumed.  The manifest (:mod:`pipeline.manifest`) and the overview recording ``study.rrd`` are
@@ -20,22 +21,21 @@ from typing import Any, Callable, Iterable, TextIO
 
 import pandas as pd
 
-from model.params import get_value
 from model.profiles import SteadySpeeds
 
-from . import store
-from .backends import Prestart, outcomes, workers_start
+from . import cluster, execution, store
 from .designs import RunCase
+from .execution import Prestart
 from .manifest import build_manifest, utc_now
 from .overview_key import keep_overview_key, overview_key, unchanged_overview
-from .planning import design_table, plan, probably_complete, unique_cases, workers_for
+from .planning import design_table, probably_complete, unique_cases, workers_for
 from .progress import Progress, compile_note
 from .store import StudyLayout
 from .study import Study, check_runs
-from .worker import RunTask, installed_versions
+from .worker import installed_versions
 
-__all__ = ["StudyOutcome", "OverviewOptions", "run_checked", "run_study", "summary_lines", "write_study_overview",
-           "RRD_PER_RUN_MAX"]
+__all__ = ["StudyOutcome", "OverviewOptions", "run_checked", "run_study", "run_study_objectstore", "summary_lines",
+           "write_study_overview", "RRD_PER_RUN_MAX"]
 
 RRD_PER_RUN_MAX = 50            # studies up to this size get one .rrd per run by default
 
@@ -74,6 +74,10 @@ class StudyOutcome:
     @property
     def missing(self) -> int:
         return self.total - len(self.table)
+
+    def count(self, _: Any = None) -> None:
+        """One more run executed now (counted as each is stored: an error later keeps the count)."""
+        self.executed += 1
 
 
 def run_study(study: Study, layout: StudyLayout, *, jobs: int | None = None, force: bool = False,
@@ -117,21 +121,19 @@ def run_study(study: Study, layout: StudyLayout, *, jobs: int | None = None, for
         store.write_table(layout.design_parquet, design_table(all_cases))
         store.prune_superseded(layout)                     # a rerun's older copy, left by a kill
         records = store.trusted_records(layout, [rc.run_id for rc in cases], set_aside=True)
-        todo = plan(cases, records, rerun_all=rerun_all, rerun_failed=rerun_failed, timeout_s=study.timeout_s)
-        scenario = study.simulation_scenario()
         dask = backend == "dask"
-        owner = None if scheduler else os.getpid()      # a remote worker cannot watch this process
-        versions = installed_versions() if dask else None
-        tasks = [RunTask(rc, scenario, study.solver, study.solver_options, study.timeout_s, study.measured,
-                         layout, per_run, owner, versions) for rc in todo]
+        tasks = execution.plan_tasks(study, cases, records, layout, rerun_all=rerun_all, rerun_failed=rerun_failed,
+                                     write_rrd=per_run,
+                                     owner_pid=None if scheduler else os.getpid(),   # a remote worker cannot watch it
+                                     versions=installed_versions() if dask else None)
         jobs = workers_for(jobs, len(tasks))           # no idle workers: at most one per run
-        outcome = StudyOutcome(len(cases), 0, len(cases) - len(todo), pd.DataFrame(), 0.0,
+        outcome = StudyOutcome(len(cases), 0, len(cases) - len(tasks), pd.DataFrame(), 0.0,
                                duplicates=len(all_cases) - len(cases), archived=archived, restored=restored)
         meter = Progress(study.name, len(cases), outcome.skipped, progress, workers=jobs) if progress else None
         manifest = build_manifest(study, layout, started_at, argv, backend, jobs)
         if dask:
             manifest["execution"].update(scheduler=scheduler or "local", workers_write=workers_write)
-        start = workers_start(backend, prestart)    # loky: forked from the zygote or this process, or fresh
+        start = execution.workers_start(backend, prestart)    # loky: how its workers started
         if start:
             manifest["execution"]["workers_start"] = start
         if previous and previous.get("study") != store._jsonable(manifest["study"]):
@@ -147,16 +149,11 @@ def run_study(study: Study, layout: StudyLayout, *, jobs: int | None = None, for
         if on_start is not None:
             on_start()
         try:
-            for result in outcomes(tasks, jobs, backend, layout, scheduler, workers_write, prestart):
-                outcome.executed += 1
-                if meter:
-                    meter.update(result)
-            complete = True
-        except KeyboardInterrupt:
-            outcome.interrupted = True
+            ran = execution.run_tasks(tasks, jobs, backend, meter=meter, on_outcome=outcome.count, layout=layout,
+                                      scheduler=scheduler, workers_write=workers_write, prestart=prestart)
+            outcome.interrupted = ran.interrupted
+            complete = not ran.interrupted
         finally:
-            if meter:
-                meter.close()
             if prestart is not None:        # no worker stores a run once runs.parquet is being rebuilt
                 prestart.close()
             stored = _finish(study, layout, cases, outcome, complete, manifest, t0)
@@ -188,6 +185,64 @@ def run_checked(study: Study, layout: StudyLayout, *, overridden: bool = False, 
     finally:
         if prestart is not None:
             prestart.close()
+
+
+def run_study_objectstore(study: Study, url: str, *, jobs: int | None = None, scheduler: str | None = None,
+                          force: bool = False, rerun_all: bool = False, rerun_failed: bool = False,
+                          progress: TextIO | None = sys.stderr, argv: list[str] | None = None) -> StudyOutcome:
+    """:func:`run_study` into an object store on a Dask cluster (:mod:`pipeline.cluster`): the
+    study's folder is ``url/<name>``, the workers put the runs there, this process puts
+    design.parquet, runs.parquet and manifest.json.  No recordings (a viewer reads local files:
+    copy the folder down and run the study there without ``--no-rrd`` to add them).  There is no
+    lock in an object store: one study process per folder at a time.  The design check that
+    ``load_study(..., expand=False)`` skipped comes first (:func:`pipeline.study.check_runs`, which
+    raises ``StudyError``)."""
+    check_runs(study)
+    started_at, t0 = utc_now(), time.perf_counter()
+    target = cluster.ObjectStore(f"{url}/{study.name}")
+    all_cases = study.run_cases()
+    cases = unique_cases(all_cases)
+    jobs = jobs if jobs is not None else study.jobs
+    layout = StudyLayout(Path(study.name))       # names only: nothing is written through it
+    previous = json.loads(target.get("manifest.json") or b"null")
+    source = ((previous or {}).get("study") or {}).get("source")
+    if source and source != str(study.source) and not force:
+        raise store.OtherStudyError(f"{target.url} holds the runs of another study file, {source}; allowed: --force "
+                                    f"to write {study.source} into it (the runs both share are kept), or another "
+                                    "name or --out")
+    current = {rc.run_id for rc in cases}
+    archived, restored = cluster.archive_and_restore(target, current)
+    cluster.put_table(target, "design.parquet", design_table(all_cases))
+    records = cluster.trusted_objects(target, [rc.run_id for rc in cases])
+    tasks = execution.plan_tasks(study, cases, records, layout, rerun_all=rerun_all, rerun_failed=rerun_failed,
+                                 owner_pid=None if scheduler else os.getpid(), versions=installed_versions(),
+                                 store_url=target.url)
+    workers = workers_for(jobs, len(tasks))
+    outcome = StudyOutcome(len(cases), 0, len(cases) - len(tasks), pd.DataFrame(), 0.0,
+                           duplicates=len(all_cases) - len(cases), archived=archived, restored=restored)
+    meter = Progress(study.name, len(cases), outcome.skipped, progress, workers=workers) if progress else None
+    manifest = build_manifest(study, layout, started_at, argv, "dask", workers)
+    manifest["execution"].update(scheduler=scheduler or "local", workers_write=True, store=target.url)
+    manifest["layout"] = {k: v for k, v in manifest["layout"].items() if k not in ("recordings", "study_recording")}
+    cluster.put_manifest(target, {**manifest, "complete": False})
+    complete = False
+    try:        # each run's record lands in records as it is stored: runs.parquet without listing the store again
+        ran = execution.run_tasks(tasks, workers, "dask", meter=meter, on_outcome=outcome.count, scheduler=scheduler,
+                                  workers_write=True, records=records)
+        outcome.interrupted = ran.interrupted
+        complete = not ran.interrupted
+    finally:
+        outcome.table = execution.runs_table(study, cases, records)
+        cluster.put_table(target, "runs.parquet", outcome.table)
+        outcome.wall_s = time.perf_counter() - t0
+        counts = outcome.table["status"].value_counts().to_dict() if len(outcome.table) else {}
+        cluster.put_manifest(target, {
+            **manifest, "complete": complete and len(outcome.table) == len(cases), "finished_at": utc_now(),
+            "timings": {"wall_s": outcome.wall_s, "runs_executed": outcome.executed, "runs_skipped": outcome.skipped},
+            "runs": {"total": len(cases), "stored": len(outcome.table), "by_status": counts,
+                     "duplicates_dropped": outcome.duplicates}})
+    outcome.notes.append(f"results in {target.url} (no recordings in an object store)")
+    return outcome
 
 
 def summary_lines(name: str, layout: StudyLayout | None, outcome: StudyOutcome) -> list[str]:
@@ -250,11 +305,7 @@ def _finish(study: Study, layout: StudyLayout, cases: list[RunCase], outcome: St
     the trusted records."""
     store.prune_superseded(layout)           # runs rerun now: their older copies leave the folder
     records = store.trusted_records(layout, [rc.run_id for rc in cases])
-    base = {f.key: f.base for f in study.factors}
-    for rc in cases:
-        for key in rc.case.values:
-            base.setdefault(key, get_value(study.pump, key))
-    outcome.table = store.runs_table(cases, records, base)
+    outcome.table = execution.runs_table(study, cases, records)
     store.write_table(layout.runs_parquet, outcome.table)
     outcome.wall_s = time.perf_counter() - t0
     counts = outcome.table["status"].value_counts().to_dict() if len(outcome.table) else {}

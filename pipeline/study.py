@@ -36,7 +36,8 @@ from .designs import Case, DesignError, Factor, RunCase
 if TYPE_CHECKING:
     from model.simulate import Scenario
 
-__all__ = ["StudyError", "Study", "load_study", "read_study_yaml", "check_runs", "parse_overrides", "STUDY_KEYS", "SAFE_NAME"]
+__all__ = ["StudyError", "Study", "load_study", "read_study_yaml", "check_runs", "parse_overrides", "resolve_path",
+           "is_number", "ScalarChecks", "STUDY_KEYS", "SAFE_NAME", "MEASURED_COLUMNS"]
 
 STUDY_KEYS = ("name", "description", "pump", "scenario", "factors", "design", "seed", "jobs", "solver",
               "solver_options", "timeout_s", "measured", "rrd_per_run")
@@ -111,7 +112,7 @@ class Study:
         """Everything besides the pump that a run's result depends on."""
         profile = dict(self.scenario["profile"])
         if profile.get("kind") == "table" and "path" in profile:
-            path = _resolve(self.source, profile.pop("path"))
+            path = resolve_path(self.source, profile.pop("path"))
             profile["file_sha256"] = designs.file_digest(path)   # content, not location, matters
         scenario = {"profile": profile, "output_rate_hz": self.output_rate_hz}
         if self.oil_temperature_c is not None:   # absent when not given: the run ids from before stay
@@ -212,12 +213,14 @@ def _yaml_problem(err: yaml.YAMLError) -> str:
     return yaml_problem(err)
 
 
-def _resolve(source: Path, relative: str | Path) -> Path:
+def resolve_path(source: Path, relative: str | Path) -> Path:
+    """``relative`` (``~`` expanded) against the folder of the file ``source``, absolute."""
     path = Path(relative).expanduser()
     return (path if path.is_absolute() else source.parent / path).resolve()
 
 
-def _is_number(value: Any) -> bool:
+def is_number(value: Any) -> bool:
+    """A finite int or float, not a bool (YAML's numbers)."""
     return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
 
 
@@ -299,7 +302,7 @@ class ScalarChecks:
                                      + ", ".join(methods) + did_you_mean(str(v), methods))
                 continue
             lo, integer, what = _SOLVER_OPTION_RANGES.get(key, (None, False, "a finite number"))
-            ok = _is_number(v) and (not integer or designs.as_integer(v) is not None) and (lo is None or v >= lo) \
+            ok = is_number(v) and (not integer or designs.as_integer(v) is not None) and (lo is None or v >= lo) \
                 and not (key in ("rtol", "atol_pu", "max_step_s") and v <= 0) and not (key == "rtol" and v >= 1)
             if not ok:
                 raise self.error(f"solver_options.{key}", f"got {v!r}; allowed: {what}")
@@ -312,7 +315,7 @@ class ScalarChecks:
         if not isinstance(value, str) or not value:
             raise self.error("pump", f"got {value!r}; allowed: a pump file path relative to "
                                      f"{self.source.parent} (e.g. pumps/reference.yaml)")
-        path = _resolve(self.source, value)
+        path = resolve_path(self.source, value)
         if not path.is_file():
             raise self.error("pump", f"{value!r} -> {path} does not exist (paths are relative to the "
                                      f"{self.file_kind} file's folder)")
@@ -405,7 +408,7 @@ class _Loader(ScalarChecks):
                 raise self.error(f"scenario.{named[1]}", named[2]) from None
             raise self.error("scenario", str(err)) from None
         rate = scenario.get("output_rate_hz", 10.0)
-        if not _is_number(rate) or rate <= 0:
+        if not is_number(rate) or rate <= 0:
             raise self.error("scenario.output_rate_hz", f"got {rate!r}; allowed: a number > 0 [Hz]")
         duration = getattr(profile, "duration_s", None)
         if duration is not None and math.floor(duration * rate) + 1 > self.max_samples:
@@ -427,7 +430,7 @@ class _Loader(ScalarChecks):
         where = "scenario.oil_temperature_c" if value is not None else "scenario.profile"
         what = "a constant oil temperature" if value is not None else "a profile with oil temperatures"
         if value is not None:
-            if not _is_number(value) or not -40.0 <= value <= 200.0:
+            if not is_number(value) or not -40.0 <= value <= 200.0:
                 raise self.error(where, f"got {value!r}; allowed: a number in -40 .. 200 [degC]")
             if varies:
                 raise self.error(where, "given together with a profile with oil temperatures; allowed: one of the two")
@@ -468,7 +471,7 @@ class _Loader(ScalarChecks):
         if not isinstance(levels, list) or not levels:
             raise self.error(f"{where}.{kind}", f"got {levels!r}; allowed: a non-empty list of numbers")
         for i, v in enumerate(levels):
-            if not _is_number(v):
+            if not is_number(v):
                 raise self.error(f"{where}.{kind}[{i}]", f"got {v!r}; allowed: a finite number")
         if len(set(levels)) != len(levels):
             raise self.error(f"{where}.{kind}", f"got {levels!r}; allowed: distinct levels")
@@ -507,7 +510,7 @@ class _Loader(ScalarChecks):
             if not isinstance(options.get("path"), str):
                 raise self.error("design.path", "missing; the csv design needs path: <file.csv> "
                                                 "(columns: parameter keys, optional label)")
-            path = _resolve(self.source, options["path"])
+            path = resolve_path(self.source, options["path"])
             if not path.is_file():
                 raise self.error("design.path", f"{options['path']!r} -> {path} does not exist")
             options = {**options, "path": str(path), "cases": self._csv_cases(path, numeric_keys(pump))}
@@ -570,7 +573,7 @@ class _Loader(ScalarChecks):
         if not isinstance(value, str):
             raise self.error("measured", f"got {value!r}; allowed: a CSV path with columns time_s and "
                                          "gallery_pressure_pa (or gallery_pressure_bar)")
-        path = _resolve(self.source, value)
+        path = resolve_path(self.source, value)
         if not path.is_file():
             raise self.error("measured", f"{value!r} -> {path} does not exist")
         try:
@@ -602,7 +605,7 @@ class _Loader(ScalarChecks):
         value = self.data.get("timeout_s")
         if value is None:
             return None
-        if not _is_number(value) or value <= 0:
+        if not is_number(value) or value <= 0:
             raise self.error("timeout_s", f"got {value!r}; allowed: a number > 0 [s] (per-run wall-time limit) or null")
         return float(value)
 

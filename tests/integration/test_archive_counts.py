@@ -18,7 +18,7 @@ import shutil
 import pytest
 
 from pipeline import batches, store
-from pipeline.cluster import ObjectStore, _archive_and_restore
+from pipeline.cluster import ObjectStore, archive_and_restore
 
 ARCHIVED = re.compile(r"(\d+) run\(s\) no longer in the design moved to archive/")
 RESTORED = re.compile(r"(\d+) run\(s\) of this design taken back from archive/")
@@ -145,5 +145,5 @@ def test_an_object_store_counts_each_run_once(doe, memory_store):
     ids = set().union(*map(batch_ids_of, files))
     leaving = set(biggest[:5]) | set(sorted(ids - set(biggest))[:3])   # 5 stored twice, 3 elsewhere
     current = ids - leaving
-    assert _archive_and_restore(memory_store, current) == (8, 0)
-    assert _archive_and_restore(memory_store, set(ids)) == (0, 8)
+    assert archive_and_restore(memory_store, current) == (8, 0)
+    assert archive_and_restore(memory_store, set(ids)) == (0, 8)

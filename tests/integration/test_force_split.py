@@ -19,8 +19,7 @@ import psutil
 
 from pipeline import batches, store
 from pipeline.cli import run as run_command
-from pipeline.cluster import run_study_objectstore
-from pipeline.runner import run_checked, run_study
+from pipeline.runner import run_checked, run_study, run_study_objectstore
 
 # 8 runs of a four-step speed profile (~0.3 s each, reference solver: one batch file a run)
 FACTORS = {"spool.spring_rate": {"scale": [0.8, 0.9, 1, 1.1, 1.2]}, "ring.spring_rate": {"scale": [0.5, 1, 1.5, 2]}}
