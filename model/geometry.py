@@ -7,14 +7,16 @@ References
 """
 from __future__ import annotations
 
+from functools import lru_cache
 from typing import NamedTuple
 
 import numpy as np
 
+from . import kernels
 from .params import Geometry
 
 __all__ = ["ring_distance", "ring_distance_cosine_law", "chamber_area", "displacement_integrated",
-           "displacement_closed_form", "DisplacementTable"]
+           "displacement_closed_form", "DisplacementTable", "displacement_table"]
 
 
 def ring_distance(theta, eccentricity_m, ring_radius_m):
@@ -91,8 +93,6 @@ class DisplacementTable:
     def __call__(self, eccentricity_m):
         """D(e) [m3/rev] by ``kernels.displacement``: the one interpolation of the table, the one
         the integrators evaluate (scalar in, float out; arrays elementwise)."""
-        from . import kernels
-
         spacing = _Spacing(self.eccentricity_m[-1] / (len(self.eccentricity_m) - 1))
         table = self.displacement_m3
         values = [kernels.displacement(float(e), table, spacing) for e in np.ravel(eccentricity_m)]
@@ -103,3 +103,11 @@ class _Spacing(NamedTuple):
     """The one field of kernels.Constants that kernels.displacement reads."""
 
     de_table: float
+
+
+@lru_cache(maxsize=64)
+def displacement_table(geometry: Geometry) -> DisplacementTable:
+    """One table per geometry: the runs of a study that vary only the control side share it."""
+    table = DisplacementTable(geometry)
+    table.eccentricity_m.flags.writeable = table.displacement_m3.flags.writeable = False
+    return table

@@ -12,28 +12,15 @@ from __future__ import annotations
 
 from typing import Mapping
 
+import numba
 import numpy as np
 import pandas as pd
+
+from .names import FLAG_NAMES, METRIC_NAMES, OSCILLATION_THRESHOLD_PU, STABILITY_FLAG_NAMES, STABILITY_METRIC_NAMES
 
 __all__ = ["METRIC_NAMES", "FLAG_NAMES", "STABILITY_METRIC_NAMES", "STABILITY_FLAG_NAMES", "run_metrics",
            "nan_metrics", "OSCILLATION_THRESHOLD_PU", "volumetric_efficiency"]
 
-METRIC_NAMES = (   # in the order of runs.parquet's metric columns (the one list of them)
-    "cracking_speed_rpm", "onset_speed_rpm", "regulated_pressure_pa", "max_gallery_pressure_pa",
-    "min_gallery_pressure_pa", "min_eccentricity_pu", "max_valve_opening_pu", "ripple_pa", "oscillating",
-    "overshoot_pa", "cycle_energy_j", "fixed_pump_energy_j", "energy_saved_j", "rmse_pa", "max_error_pa",
-    "solver_steps", "solver_nfev", "wall_time_s", "max_window_bernoulli_ratio", "open_from_start",
-    "regulating_from_start", "volumetric_efficiency", "max_relief_flow_m3s",
-)
-# flags: None where a run has no value (failed), never False
-FLAG_NAMES = ("oscillating", "open_from_start", "regulating_from_start")
-# what steady runs add (model.stability.stability_metrics): in runs.parquet after METRIC_NAMES, in
-# this order, when some run of the study has them (a time-domain study's table has no such columns)
-STABILITY_METRIC_NAMES = ("stable", "least_damped_frequency_hz", "least_damped_damping_ratio", "unstable_from_rpm")
-STABILITY_FLAG_NAMES = ("stable",)
-
-# a sustained swing of P_g larger than this (per unit of the pressure base) counts as oscillation
-OSCILLATION_THRESHOLD_PU = 0.02
 _MIN_SWINGS = 10          # a speed-step transient gives one or two swings, a limit cycle hundreds
 _RIPPLE_WINDOW_S = 1.0
 _OVERSHOOT_WINDOW_S = 2.0
@@ -46,24 +33,8 @@ def nan_metrics() -> dict:
     return out
 
 
-def _swings(p, threshold):
-    """Number of reversals of p that exceed threshold (hysteresis turning-point count).
-
-    Compiled by numba on first use (and cached), so that importing the metrics -- the study's
-    main process does -- does not load numba.
-    """
-    global _swings_compiled
-    if _swings_compiled is None:
-        import numba
-
-        _swings_compiled = numba.njit(cache=True)(_count_swings)
-    return _swings_compiled(p, threshold)
-
-
-_swings_compiled = None
-
-
 def _count_swings(p, threshold):
+    """Number of reversals of p that exceed threshold (hysteresis turning-point count)."""
     count, direction = 0, 0
     extreme = p[0] if len(p) else 0.0
     for value in p:
@@ -78,6 +49,9 @@ def _count_swings(p, threshold):
             elif value - extreme > threshold:
                 count, direction, extreme = count + 1, 1, value
     return count
+
+
+_swings = numba.njit(cache=True)(_count_swings)   # compiled on its first call (then from numba's cache)
 
 
 def _ripple(t, p, regulating):

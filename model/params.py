@@ -20,6 +20,8 @@ from typing import Any, Mapping
 
 import yaml
 
+from .kernels import oil_density, walther_viscosity
+
 __all__ = [
     "ParameterError", "Geometry", "Oil", "Circuit", "Spool", "Valve", "Orifice", "Ring",
     "PerUnit", "Leakage", "Relief", "Chamber", "Gallery", "Pump", "FLOW_LAWS", "CD_MODELS", "pump_from_dict", "load_pump", "with_overrides",
@@ -199,12 +201,10 @@ class Oil(_Checked):
 
     def viscosity_at(self, temperature_c: float) -> float:
         """nu [m2/s] at a temperature by Walther's equation (kernels.walther_viscosity)."""
-        from .kernels import walther_viscosity   # the one implementation (kernels imports this module)
         return walther_viscosity(float(temperature_c), self.walther_a, self.walther_b)
 
     def density_at(self, temperature_c: float) -> float:
         """rho [kg/m3] at a temperature, rho_15 (1 - 6.5e-4 (T - 15 C)) (kernels.oil_density)."""
-        from .kernels import oil_density
         return oil_density(float(temperature_c), self.density_15c)
 
     @property

@@ -1,17 +1,16 @@
-"""Fill numba's on-disk cache with every compiled entry point of the fast solver, in parallel.
+"""Fill numba's on-disk cache with every compiled entry point of the fast solver.
 
-The compiled code (:mod:`model.fast`, :mod:`model.metrics`) is compiled on its first use and
+The compiled code (:mod:`model.compiled`, :mod:`model.metrics`) is compiled on its first use and
 then loaded from numba's cache (``NUMBA_CACHE_DIR``, default ``__pycache__`` beside the
 sources).  After an install or an edit of the kernels that first use costs minutes of one core
 (docs/performance.md): the four-state solver with the operating points, each of the three other
 state layouts (spring chamber, gallery volume, both), and the static equilibria and the
 stability Jacobian.  A study compiles only what its pump needs, in each of its workers at once;
-the test suite compiles all of them, one after the other.  This module compiles them in
-``--jobs`` fresh processes side by side, each of them by a 50 ms run of the matching
-:data:`WARM_PUMP` variant (or a three-speed steady run), so that whatever comes next only loads
-them::
+the test suite compiles all of them, one after the other.  This module compiles them in one
+process, each of them by a 50 ms run of the matching :data:`WARM_PUMP` variant (or a three-speed
+steady run), so that whatever comes next only loads them::
 
-    python -m model.precompile [--jobs 2]
+    python -m model.precompile
 
 Nothing else is cached or changed: the runs' results are thrown away, and a compiled function
 loaded from the cache is the same machine code as one compiled in the process.  The test suite
@@ -19,11 +18,20 @@ calls it once before a session of many tests on a cold cache (``tests/conftest.p
 """
 from __future__ import annotations
 
+import argparse
 import copy
 import os
 import sys
 import time
 from typing import Any
+
+import numpy as np
+
+from . import metrics
+from .compiled import driver, equilibria, points
+from .params import pump_from_dict
+from .profiles import SteadySpeeds, table
+from .simulate import Scenario, simulate
 
 __all__ = ["WARM_PUMP", "LAYOUTS", "warm_run", "indexed", "cached", "compile_layout", "precompile"]
 
@@ -59,13 +67,8 @@ LAYOUTS: dict[str, dict[str, Any]] = {
 
 def _dispatchers() -> list[Any]:
     """Every cached dispatcher (none compiles by being listed)."""
-    import numba
-
-    from . import fast, metrics
-
-    swings = metrics._swings_compiled or numba.njit(cache=True)(metrics._count_swings)
-    return [fast._run, fast._run_chamber, fast._run_gallery, fast._run_chamber_gallery, fast._points,
-            fast._equilibria, fast._jacobian, swings]
+    return [driver._run, driver._run_chamber, driver._run_gallery, driver._run_chamber_gallery, points._points,
+            equilibria._equilibria, equilibria._jacobian, metrics._swings]
 
 
 def indexed(*dispatchers) -> bool:
@@ -88,22 +91,12 @@ def warm_run(pump: Any, solver: str = "fast"):
     """A 50 ms constant-speed run of ``pump`` (1000 rpm, 100 Hz output) with a wall-time limit: it
     compiles or loads the code a run of that pump needs, the solver's clock callback included;
     its result matters only for whether it succeeded."""
-    from .profiles import table
-    from .simulate import Scenario, simulate
-
     return simulate(pump, Scenario(table([0.0, 0.05], [1000.0, 1000.0]), 100.0), solver=solver,
                     wall_time_limit_s=60.0)
 
 
 def compile_layout(name: str) -> float:
     """Compile (or load) one entry of :data:`LAYOUTS` in this process; returns the seconds it took."""
-    import numpy as np
-
-    from . import metrics
-    from .params import pump_from_dict
-    from .profiles import SteadySpeeds
-    from .simulate import Scenario, simulate
-
     t0 = time.perf_counter()
     data = copy.deepcopy(WARM_PUMP)
     data.update(copy.deepcopy(LAYOUTS[name]))
@@ -118,37 +111,33 @@ def compile_layout(name: str) -> float:
     return time.perf_counter() - t0
 
 
-def precompile(jobs: int = 2, names: list[str] | None = None, log=None) -> dict[str, float]:
-    """:func:`compile_layout` of each of ``names`` (default: all of :data:`LAYOUTS`) in ``jobs``
-    fresh (spawned) processes; returns the seconds each took.  ``log(text)`` is told of each."""
-    from concurrent.futures import ProcessPoolExecutor
-    from multiprocessing import get_context
+def precompile(names: list[str] | None = None, log=None) -> dict[str, float]:
+    """:func:`compile_layout` of each of ``names`` (default: all of :data:`LAYOUTS`), one after the
+    other in this process; returns the seconds each took.  ``log(text)`` is told of each.
 
+    One process, not several side by side: numba's cache is not safe for concurrent writers.  Two
+    processes adding entries of one function at once (the layouts share the driver's closures and
+    the kernels) both take the next free data-file number, and the index can end up pointing one
+    layout's key at another layout's machine code -- wrong results or a crash on the next load."""
     names = list(LAYOUTS) if names is None else names
     unknown = [n for n in names if n not in LAYOUTS]
     if unknown:
         raise ValueError(f"model.precompile: unknown {unknown}; allowed: {', '.join(LAYOUTS)}")
     times: dict[str, float] = {}
-    with ProcessPoolExecutor(max_workers=max(1, min(jobs, len(names))), mp_context=get_context("spawn")) as pool:
-        for name, took in zip(names, pool.map(compile_layout, names)):
-            times[name] = took
-            if log is not None:
-                log(f"{name}: {took:.1f} s")
+    for name in names:
+        times[name] = compile_layout(name)
+        if log is not None:
+            log(f"{name}: {times[name]:.1f} s")
     return times
 
 
 def main(argv: list[str] | None = None) -> int:
-    import argparse
-
     parser = argparse.ArgumentParser(prog="python -m model.precompile", description=__doc__.splitlines()[0])
-    parser.add_argument("--jobs", type=int, default=min(2, os.cpu_count() or 1), help="processes side by side")
-    args = parser.parse_args(argv)
-    if args.jobs < 1:
-        parser.error(f"--jobs: got {args.jobs}; allowed: 1 or more")
+    parser.parse_args(argv)
     t0 = time.perf_counter()
-    precompile(args.jobs, log=lambda text: print(f"model.precompile: {text}", flush=True))
-    print(f"model.precompile: numba's cache holds every compiled entry point ({time.perf_counter() - t0:.1f} s, "
-          f"{args.jobs} process(es))", flush=True)
+    precompile(log=lambda text: print(f"model.precompile: {text}", flush=True))
+    print(f"model.precompile: numba's cache holds every compiled entry point ({time.perf_counter() - t0:.1f} s)",
+          flush=True)
     return 0
 
 

@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Any, Callable, Mapping
 
 import numpy as np
+import pandas as pd
 
 from .params import did_you_mean
 
@@ -147,8 +148,6 @@ def table(times_s, speeds_rpm, description: str = "", temperatures_c=None) -> Sp
 def load_table(path: str | Path) -> SpeedProfile:
     """Read a CSV or Parquet file with columns time_s, engine_speed_rpm and optionally
     oil_temperature_c (``#`` lines are comments)."""
-    import pandas as pd
-
     path = Path(path)
     if not path.is_file():
         raise ProfileError(f"table.path: {path} does not exist")

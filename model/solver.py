@@ -11,90 +11,26 @@ segment ends.  No clipping after the fact, no penalty spring.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
 
 import numpy as np
+from scipy.integrate import solve_ivp
 
 from . import stops
+from .integration import (FAST_OPTIONS, SAMPLE_FRACTIONS, STATUS_CHATTER, STATUS_FAILED,  # noqa: F401 (re-exported)
+                          STATUS_OK, STATUS_TIMEOUT, SolverOptions, Trajectory, _atol, output_grid, sample_times)
 from .profiles import SpeedProfile
-from .stops import (CRACK_CLOSE, CRACK_OPEN, FREE, LOWER, RING, SPOOL, Event, Status, settled_mode,
-                    transition_kind)
+from .stability import jacobian
+from .stops import CRACK_CLOSE, CRACK_OPEN, FREE, LOWER, RING, SPOOL, Event, settled_mode, transition_kind
 from .system import PumpSystem
 
 __all__ = ["SolverOptions", "Trajectory", "integrate", "output_grid", "SolverTimeout", "STATUS_OK", "STATUS_FAILED",
            "STATUS_TIMEOUT", "STATUS_CHATTER"]
-
-STATUS_OK, STATUS_FAILED, STATUS_TIMEOUT, STATUS_CHATTER = Status.OK, Status.FAILED, Status.TIMEOUT, Status.CHATTER
-
-
-def _solve_ivp():
-    """scipy's solve_ivp, imported on first use (an import a fast-solver worker need not pay for)."""
-    from scipy.integrate import solve_ivp
-    return solve_ivp
+# the options, the trajectory and the output grid live in model.integration (shared with the compiled
+# solver); imported from here too, as before
 
 
 class SolverTimeout(RuntimeError):
     """Raised inside the right-hand side when the wall-clock budget is spent."""
-
-
-@dataclass(frozen=True)
-class SolverOptions:
-    """Tolerances of the reference solver.
-
-    ``rtol`` relative; ``atol_pu`` absolute per unit of each body's stroke (velocities per unit
-    of stroke per millisecond).  ``wall_time_limit_s`` turns a run that takes too long into a
-    result with status ``timeout`` instead of blocking the study.
-    """
-
-    method: str = "Radau"
-    rtol: float = 1e-6
-    atol_pu: float = 1e-9
-    max_step_s: float = np.inf
-    wall_time_limit_s: float | None = None
-    max_events: int = 2_000_000
-    max_zero_length_restarts: int = 1000
-
-
-# The compiled solver's (model.fast) tolerances when none are given, sized to the 0.5 % pu accuracy
-# target: over the runs of tests/integration/test_fast_accuracy.py the largest error is ~3e-3 pu.
-# Here, not in model.fast, so that knowing them (a study's run ids, its manifest) imports no numba.
-FAST_OPTIONS = SolverOptions(rtol=1e-4, atol_pu=1e-6)
-
-
-@dataclass(frozen=True)
-class Trajectory:
-    """What both integrators return: outputs on the grid, the solver's own steps, its events and
-    its dense samples (every field set by both; the operating points only by the compiled one)."""
-
-    time_s: np.ndarray
-    states: np.ndarray                    # (n_out, n_states) on the output grid (4, and P2, P_g where they are states)
-    step_time_s: np.ndarray               # accepted internal steps
-    step_states: np.ndarray               # (n_steps, n_states)
-    events: tuple[tuple[float, Event], ...] = ()
-    success: bool = True
-    status: Status = Status.OK
-    message: str = "ok"
-    nsteps: int = 0
-    nfev: int = 0
-    wall_time_s: float = 0.0
-    # operating points on the grid / at the samples when the solver computed them itself
-    # (fast.py); None: output_frame / simulate compute them
-    grid_operating_point: "OperatingPoint | None" = None
-    # the continuous solution sampled for the metrics: t = 0, then in every accepted step its
-    # dense output at SAMPLE_FRACTIONS of the step and the step end (see sample_times)
-    sample_time_s: "np.ndarray | None" = None
-    sample_states: "np.ndarray | None" = None
-    sample_operating_point: "OperatingPoint | None" = None
-
-
-def _atol(system: PumpSystem, atol_pu: float) -> np.ndarray:
-    """Absolute tolerances per state: strokes, strokes per millisecond, and P2 (chamber on) and P_g
-    (gallery volume) per unit of ``per_unit.pressure``."""
-    ls, lr = system.upper
-    scales = [ls, ls * 1e3, lr, lr * 1e3]
-    if system.chamber or system.gallery:
-        scales += [system.pump.per_unit.pressure] * (int(system.chamber) + int(system.gallery))
-    return atol_pu * np.array(scales)
 
 
 def _static_forces(system, speed_rpm: float, y: np.ndarray):
@@ -184,24 +120,9 @@ def _event_functions(system: PumpSystem, modes: _Modes, speed, system_at=None):
     return fns
 
 
-# interior points of each accepted step where the dense output is sampled for the metrics
-# (ripple, extremes, oscillation): peaks between two steps are then missed by ~1/16 of what
-# sampling at the step ends alone misses, so the metrics hardly depend on where a solver steps
-SAMPLE_FRACTIONS = (0.25, 0.5, 0.75)
-
-
-def sample_times(t_steps: np.ndarray) -> np.ndarray:
-    """Sample times of consecutive accepted steps t_steps[0] < ... : interior fractions, then the end.
-
-    Returns (len(SAMPLE_FRACTIONS) + 1) (len(t_steps) - 1) times, without t_steps[0].
-    """
-    t0, h = t_steps[:-1, None], np.diff(t_steps)[:, None]
-    return np.concatenate([t0 + f * h for f in SAMPLE_FRACTIONS] + [t_steps[1:, None]], axis=1).ravel()
-
-
 # Radau is L-stable: with h |lambda| >> 1 it damps every mode, the unstable ones too, and glides
 # along an unstable equilibrium instead of developing its limit cycle (at the default rtol 1e-6
-# it does, for a spool damping of 5 N s/m on a 10 s ramp 700 -> 4000 rpm).  As in model/fast.py, the step is
+# it does, for a spool damping of 5 N s/m on a 10 s ramp 700 -> 4000 rpm).  As in model/compiled, the step is
 # capped at STABILITY_CAP / |lambda| over the unstable eigenvalues of the Jacobian (model/stops.py),
 # which is re-evaluated at least every STABILITY_CHUNK_S.
 STABILITY_CHUNK_S = 0.5
@@ -210,18 +131,10 @@ STABILITY_CHUNK_S = 0.5
 def stability_cap(system: PumpSystem, speed_rpm: float, y: np.ndarray, held) -> float:
     """Largest step [s] with h |lambda| <= STABILITY_CAP over the Jacobian's unstable eigenvalues
     (:func:`model.stops.stability_cap` on the central-difference Jacobian of the free states)."""
-    from .stability import jacobian
-
     if held[0] and held[1]:
         return np.inf
     jac = jacobian(system, float(speed_rpm), np.asarray(y, dtype=float), held)
     return float(stops.stability_cap(jac, (bool(held[0]), bool(held[1]))))
-
-
-def output_grid(duration_s: float, output_rate_hz: float) -> np.ndarray:
-    """Output times 0, 1/rate, ... up to and including the end when it falls on the grid [s]."""
-    n = int(np.floor(duration_s * output_rate_hz + 1e-9)) + 1
-    return np.minimum(np.arange(n) / output_rate_hz, duration_s)
 
 
 def integrate(system: PumpSystem, profile: SpeedProfile, output_rate_hz: float = 10.0,
@@ -288,9 +201,8 @@ def integrate(system: PumpSystem, profile: SpeedProfile, output_rate_hz: float =
                 max_step = min(options.max_step_s, stability_cap(at(t), speed(t), y, held))
                 extra = {}
                 if system.chamber or system.gallery:   # the P2, P_g rows couple to a held body's constant states:
-                    # the Jacobian without their columns, so that the LU cannot mix them in (model/fast.py)
+                    # the Jacobian without their columns, so that the LU cannot mix them in (model/compiled)
                     def jac(tt, yy, held=held, speed=speed, at=at):
-                        from .stability import jacobian
                         m = jacobian(at(tt), speed(tt), yy, held)
                         for body in (SPOOL, RING):
                             if held[body]:
@@ -298,13 +210,13 @@ def integrate(system: PumpSystem, profile: SpeedProfile, output_rate_hz: float =
                         return m
                     extra["jac"] = jac
                 try:
-                    sol = _solve_ivp()(fun, (t, t_c), y, method=options.method, rtol=options.rtol, atol=atol,
+                    sol = solve_ivp(fun, (t, t_c), y, method=options.method, rtol=options.rtol, atol=atol,
                                        events=event_fns, dense_output=True, max_step=max_step,
                                        first_step=None if last_h is None else min(last_h, t_c - t, max_step),
                                        **extra)
                 except (ValueError, ArithmeticError, np.linalg.LinAlgError) as err:
                     # a non-finite Jacobian (scipy's LU refuses it) or state (the kernels' table index
-                    # of a NaN eccentricity): a numerical failure is a result, as in model/fast.py
+                    # of a NaN eccentricity): a numerical failure is a result, as in model/compiled
                     status = STATUS_FAILED
                     message = f"integration failed at t={t:.6g} s: {type(err).__name__}: {str(err)[:200]}"
                     raise StopIteration from None
@@ -367,7 +279,7 @@ def _at_event(system: PumpSystem, modes: _Modes, speed_rpm: float, y: np.ndarray
         elif g.kind == "release":
             released.append(g.body)
     for g in fired:
-        if g.kind == "crack":   # the side the spool is on now (model/fast.py reads it from the state)
+        if g.kind == "crack":   # the side the spool is on now (model/compiled reads it from the state)
             modes.cracked = g.direction > 0.0
             events.append((t, Event.of(SPOOL, CRACK_OPEN if modes.cracked else CRACK_CLOSE)))
     for body in released:

@@ -27,8 +27,8 @@ gallery pressure P_g is the last, linearised about the gallery law's pressure of
 
 J is taken by central differences of the same right-hand side the integrators use
 (:meth:`model.system.PumpSystem.rhs`, i.e. the kernels of :mod:`model.kernels`), each state
-stepped by 1e-7 of its typical size (the solvers' unit of tolerance, ``solver._atol``); the
-analysis differentiates the compiled kernels (:func:`model.fast.jacobian`), which return the
+stepped by 1e-7 of its typical size (the solvers' unit of tolerance, ``integration._atol``); the
+analysis differentiates the compiled kernels (:func:`model.compiled.equilibria.jacobian`), which return the
 same floats as the plain ones, so J is the same to the bit.
 """
 from __future__ import annotations
@@ -38,6 +38,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .compiled.equilibria import jacobian as compiled_jacobian
+from .integration import _atol
 from .metrics import STABILITY_METRIC_NAMES
 from .steady import check_speeds, equilibrium_states
 from .system import BODY_STATES, PumpSystem
@@ -52,8 +54,6 @@ _HELD_TOL = 1e-12     # [strokes] a position this close to a stop is on it
 def _state_scale(system: PumpSystem) -> np.ndarray:
     """Typical size of each state: the solvers' tolerance unit (positions in strokes, velocities
     in strokes per millisecond)."""
-    from .solver import _atol
-
     return _atol(system, 1.0)
 
 
@@ -63,16 +63,14 @@ def jacobian(system: PumpSystem, engine_speed_rpm: float, y: np.ndarray, held=(F
 
     A held body's rows are zero (the right-hand side holds it); the reference solver's step cap
     reads this Jacobian too (``solver.stability_cap``), on the plain-Python kernels.
-    ``compiled``: the same differences of the compiled kernels (:func:`model.fast.jacobian`; no
+    ``compiled``: the same differences of the compiled kernels (:func:`model.compiled.equilibria.jacobian`; no
     body held), the same floats (tests/unit/test_steady_compiled.py) at ~1/20 of the time, as the
     stability analysis takes them.
     """
     y = np.asarray(y, dtype=float)
     scale = _state_scale(system)
     if compiled and not any(held):
-        from .fast import jacobian as fast_jacobian
-
-        return fast_jacobian(system, engine_speed_rpm, y, _REL_STEP * scale)
+        return compiled_jacobian(system, engine_speed_rpm, y, _REL_STEP * scale)
     n = len(y)
     jac = np.empty((n, n))
     for j in range(n):

@@ -12,8 +12,10 @@ import warnings
 
 import numpy as np
 import pandas as pd
+from scipy.optimize import brentq
 
 from . import kernels
+from .compiled import equilibria as compiled_equilibria
 from .system import PumpSystem, output_frame
 
 __all__ = ["equilibrium", "equilibria", "equilibrium_states", "frame_states", "characteristic", "check_speeds", "ModelRangeWarning"]
@@ -31,8 +33,6 @@ def _bracketed_root(fun, lo, hi):
     f_hi = fun(hi)
     if f_hi >= 0.0:
         return hi
-    from scipy.optimize import brentq   # on use: simulate() need not load scipy.optimize
-
     return brentq(fun, lo, hi, xtol=_XTOL, rtol=_RTOL, maxiter=_MAXITER)
 
 
@@ -91,14 +91,12 @@ def _rest_states(system: PumpSystem, speeds_rpm, x_s, x_r, chamber_pressure_pa=N
 def equilibria(system: PumpSystem, speeds_rpm) -> tuple[np.ndarray, np.ndarray]:
     """(x_s, x_r) [m] at the static equilibrium of each speed: :func:`equilibrium`, compiled.
 
-    The same nested root finds on the compiled kernels (:func:`model.fast.equilibria`, a port of
+    The same nested root finds on the compiled kernels (:func:`model.compiled.equilibria.equilibria`, a port of
     scipy's brentq), so the positions are :func:`equilibrium`'s to the bit, without Python's overhead; a speed
     whose root scipy would refuse (a NaN force, no convergence) goes through :func:`equilibrium`,
     which raises as it always has."""
-    from .fast import equilibria as compiled   # numba; loaded on use, as operating_point
-
     speeds = np.atleast_1d(np.asarray(speeds_rpm, dtype=float))
-    xs, xr, found = compiled(system, speeds, _XTOL, _RTOL, _MAXITER)
+    xs, xr, found = compiled_equilibria.equilibria(system, speeds, _XTOL, _RTOL, _MAXITER)
     for i in np.flatnonzero(~found):
         xs[i], xr[i] = equilibrium(system, float(speeds[i]))
     return xs, xr

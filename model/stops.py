@@ -1,6 +1,6 @@
 """The end stops, defined once: modes, events, statuses, the hold/release rule and the stability cap.
 
-Both integrators (:mod:`model.solver` in plain Python, :mod:`model.fast` compiled by numba) call
+Both integrators (:mod:`model.solver` in plain Python, :mod:`model.compiled` compiled by numba) call
 the functions of this module, so "held", "released", which event a transition is and how a step
 is capped cannot differ between them.
 

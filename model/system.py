@@ -13,18 +13,21 @@ from __future__ import annotations
 
 import copy
 from dataclasses import dataclass
-from functools import lru_cache
 
 import numpy as np
+import pandas as pd
 
 from . import kernels
-from .geometry import DisplacementTable
+from .compiled.points import frame_points
+from .constants import constants
+from .geometry import displacement_table
+from .names import OUTPUT_UNITS, STATE_NAMES
 from .params import Pump
 from .stops import release_margin
 
-__all__ = ["PumpSystem", "OperatingPoint", "STATE_NAMES", "BODY_STATES"]
+__all__ = ["PumpSystem", "OperatingPoint", "operating_points", "output_frame", "STATE_NAMES", "BODY_STATES",
+           "OUTPUT_UNITS"]
 
-STATE_NAMES = ("spool_position_m", "spool_velocity_ms", "ring_position_m", "ring_velocity_ms")
 # (position, velocity) indices in the state of each body (spool, ring): the states a stop holds
 BODY_STATES = ((0, 1), (2, 3))
 
@@ -57,14 +60,6 @@ class OperatingPoint:
         return self.outlet_pressure_pa * self.pump_flow_m3s
 
 
-@lru_cache(maxsize=64)
-def _displacement_table(geometry) -> DisplacementTable:
-    """One table per geometry: the runs of a study that vary only the control side share it."""
-    table = DisplacementTable(geometry)
-    table.eccentricity_m.flags.writeable = table.displacement_m3.flags.writeable = False
-    return table
-
-
 class PumpSystem:
     """Right-hand side and outputs of the thesis model for one pump (tables built once).
 
@@ -76,7 +71,7 @@ class PumpSystem:
     def __init__(self, pump: Pump, temperature_varies: bool = False):
         self.pump = pump
         self.temperature_varies = bool(temperature_varies)
-        self.displacement = _displacement_table(pump.geometry)
+        self.displacement = displacement_table(pump.geometry)
         self.lower = np.array([0.0, 0.0])
         self.upper = np.array([pump.spool_stroke, pump.geometry.max_eccentricity])
         self.mass = np.array([pump.spool.mass, pump.ring.mass])
@@ -84,7 +79,7 @@ class PumpSystem:
         # [N] by which a held body's force must point away from its stop to release it (both solvers)
         self.release_margin = np.array([release_margin(pump.spool.spring_rate, self.upper[0]),
                                         release_margin(pump.ring.spring_rate, self.upper[1])])
-        self.constants = kernels.constants(pump, len(self.displacement.eccentricity_m), self.temperature_varies)
+        self.constants = constants(pump, len(self.displacement.eccentricity_m), self.temperature_varies)
         self._float_constants: tuple | None = None    # (constants, their float copy): float_constants
         self.table = [float(d) for d in self.displacement.displacement_m3]  # fast scalar indexing
         self.chamber = bool(pump.chamber.compressible)
@@ -150,8 +145,6 @@ class PumpSystem:
         (statics, and every point of a system without them).
         ``temperature_c`` [degC] per point where the oil temperature varies.
         """
-        from .fast import operating_points   # numba; the compiled loop over the kernels
-
         n, x_s, x_r, p2, pg = np.broadcast_arrays(
             np.asarray(engine_speed_rpm, dtype=float), np.asarray(spool_position_m, dtype=float),
             np.asarray(ring_position_m, dtype=float),
@@ -208,17 +201,38 @@ class PumpSystem:
                                     stopped[0], stopped[1], self.table, self.constants))
 
 
-OUTPUT_UNITS = {
-    "time_s": "s", "engine_speed_rpm": "rpm", "pump_flow_m3s": "m3/s", "engine_flow_m3s": "m3/s",
-    "control_flow_m3s": "m3/s", "gallery_pressure_pa": "Pa", "outlet_pressure_pa": "Pa",
-    "spring_chamber_pressure_pa": "Pa", "orifice_dp_pa": "Pa", "spool_position_m": "m",
-    "valve_opening_m": "m", "ring_position_m": "m", "eccentricity_m": "m", "drive_power_w": "W",
-    "gallery_pressure_pu": "pu", "outlet_pressure_pu": "pu", "pump_flow_pu": "pu", "engine_flow_pu": "pu",
-    "eccentricity_pu": "pu", "valve_opening_pu": "pu",
-    "valve_window_velocity_ms": "m/s", "valve_window_bernoulli_ratio": "1",
-    "leakage_flow_m3s": "m3/s", "relief_flow_m3s": "m3/s", "volumetric_efficiency": "1",
-    "oil_viscosity_m2s": "m2/s", "gallery_inflow_m3s": "m3/s",
-}
+def operating_points(system: PumpSystem, engine_speed_rpm, states, temperature_c=None) -> OperatingPoint:
+    """The operating point of each row of states (n x 4): :func:`kernels.frame_point`, compiled, in a loop.
+
+    The one way arrays of outputs are computed (the output frame of both solvers, the steady
+    curves, the metrics' dense samples), so they are the integrated equations themselves.  Rows
+    of the system's n_states > 4 states carry P2 (chamber on: :func:`kernels.frame_point_chamber`,
+    and the spring-chamber pressure is that state) and/or P_g (gallery volume:
+    :func:`kernels.frame_point_gallery`, and the gallery pressure is that state); rows of 4 give
+    the algebraic point.
+    ``temperature_c``: the oil temperature of each row [degC], needed when the system's oil
+    temperature varies (PumpSystem(..., temperature_varies=True)).
+    """
+    states = np.asarray(states, dtype=float)
+    full = states.ndim == 2 and states.shape[-1] == system.n_states > 4
+    width = system.n_states if full else 4
+    states = np.ascontiguousarray(states.reshape(-1, width))
+    speed = np.array(np.broadcast_to(np.asarray(engine_speed_rpm, dtype=float), (len(states),)))
+    if system.temperature_varies and temperature_c is None:
+        raise ValueError("operating_points: the oil temperature varies; give temperature_c of each row")
+    temps = np.array(np.broadcast_to(np.asarray(0.0 if temperature_c is None else temperature_c, dtype=float),
+                                     (len(states),)))
+    r = frame_points(system.float_constants, np.asarray(system.table, dtype=float), speed, states, temps)
+    qp, qc, qe, pg, p1, dpo, h, e, v, ratio, ql, qr, eta, nu, qf = r.T
+    return OperatingPoint(engine_speed_rpm=speed, pump_flow_m3s=qp, engine_flow_m3s=qe, control_flow_m3s=qc,
+                          gallery_pressure_pa=pg, outlet_pressure_pa=p1,
+                          spring_chamber_pressure_pa=states[:, 4].copy() if full and system.chamber else p1 - dpo,
+                          orifice_dp_pa=dpo, valve_opening_m=h, eccentricity_m=e,
+                          valve_window_velocity_ms=v, valve_window_bernoulli_ratio=ratio, leakage_flow_m3s=ql,
+                          relief_flow_m3s=qr, volumetric_efficiency=eta, oil_viscosity_m2s=nu,
+                          gallery_inflow_m3s=qf)
+
+
 
 
 def output_frame(system: PumpSystem, time_s, engine_speed_rpm, states,
@@ -236,8 +250,6 @@ def output_frame(system: PumpSystem, time_s, engine_speed_rpm, states,
     each row where it varies.  Leakage, relief flow, volumetric efficiency, the oil's viscosity and the
     gallery's inflow close the table (docs/model.md, "Outputs and metrics").
     """
-    import pandas as pd
-
     states = np.atleast_2d(np.asarray(states, dtype=float))
     pump = system.pump
     if operating_point is None:

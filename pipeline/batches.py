@@ -36,7 +36,7 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from model.system import OUTPUT_UNITS
+from model.names import OUTPUT_UNITS
 
 __all__ = ["PER_UNIT", "STORED_COLUMNS", "SIGNIFICANT_BITS", "RESOLUTION", "RECORDS_KEY", "BatchEntry",
            "BatchWriter", "encode_batch", "decode_records", "read_batch_records", "batch_name", "is_batch_name", "round_float32",

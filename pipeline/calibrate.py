@@ -63,7 +63,7 @@ import yaml
 from model.params import ParameterError, Pump, did_you_mean, get_value, load_pump, numeric_keys, pump_from_dict, to_dict, \
     with_overrides
 from model.profiles import ProfileError, SteadySpeeds, profile_from_dict
-from model.system import OUTPUT_UNITS
+from model.names import OUTPUT_UNITS
 
 from . import execution, store
 from .designs import Case, resolve_cases

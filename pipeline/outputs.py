@@ -15,11 +15,9 @@ from __future__ import annotations
 
 from typing import Mapping
 
-from model.metrics import (FLAG_NAMES, METRIC_NAMES, OSCILLATION_THRESHOLD_PU, STABILITY_FLAG_NAMES,
-                           STABILITY_METRIC_NAMES)
-from model.simulate import WARNINGS
+from model.names import (FLAG_NAMES, METRIC_NAMES, OSCILLATION_THRESHOLD_PU, OUTPUT_UNITS, STABILITY_FLAG_NAMES,
+                         STABILITY_METRIC_NAMES, WARNINGS)
 from model.stops import Status
-from model.system import OUTPUT_UNITS
 
 from . import batches, store
 from .worker import STATUS_INVALID

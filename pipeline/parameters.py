@@ -26,7 +26,7 @@ from typing import Any, Mapping
 
 from model.params import CD_MODELS, FLOW_LAWS, MAX_COEFFICIENTS, SECTIONS, Pump, get_value, unit_of
 from model.profiles import PROFILES
-from model.solver import FAST_OPTIONS, SolverOptions
+from model.integration import FAST_OPTIONS, SolverOptions
 
 from . import designs, study
 

@@ -44,8 +44,7 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from model.metrics import FLAG_NAMES, METRIC_NAMES, STABILITY_FLAG_NAMES, STABILITY_METRIC_NAMES
-from model.system import OUTPUT_UNITS
+from model.names import FLAG_NAMES, METRIC_NAMES, OUTPUT_UNITS, STABILITY_FLAG_NAMES, STABILITY_METRIC_NAMES
 
 from . import batches
 

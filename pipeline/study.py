@@ -34,7 +34,7 @@ from . import designs
 from .designs import Case, DesignError, Factor, RunCase
 
 if TYPE_CHECKING:
-    from model.simulate import Scenario
+    from model.scenario import Scenario
 
 __all__ = ["StudyError", "Study", "load_study", "read_study_yaml", "check_runs", "parse_overrides", "resolve_path",
            "is_number", "ScalarChecks", "STUDY_KEYS", "SAFE_NAME", "MEASURED_COLUMNS"]
@@ -91,7 +91,7 @@ class Study:
 
     def simulation_scenario(self) -> "Scenario":
         """The model's scenario of every run: profile, output rate, oil temperature."""
-        from model.simulate import Scenario
+        from model.scenario import Scenario
 
         return Scenario(self.profile, self.output_rate_hz, self.oil_temperature_c)
 
@@ -126,9 +126,9 @@ class Study:
 
     def solver_options_used(self) -> dict[str, Any]:
         """Every option the runs integrate with: the study's ``solver_options`` over the solver's
-        own defaults (:func:`model.simulate.options_for`), JSON-safe (an infinite value as
+        own defaults (:func:`model.scenario.options_for`), JSON-safe (an infinite value as
         ``"inf"``; the per-run wall-time limit is ``timeout_s``, not here)."""
-        from model.simulate import options_for
+        from model.scenario import options_for
 
         used = options_for(self.solver, self.solver_options).__dict__
         return {k: ("inf" if isinstance(v, float) and math.isinf(v) else v) for k, v in used.items()
@@ -636,15 +636,15 @@ _SOLVER_OPTION_RANGES = {    # option: (lower bound, integer, what is allowed)
 def _solver_option_names() -> tuple[str, ...]:
     import dataclasses
 
-    from model.simulate import SolverOptions
+    from model.integration import SolverOptions
     return tuple(f.name for f in dataclasses.fields(SolverOptions) if f.name != "wall_time_limit_s")
 
 
 def _known_solvers() -> tuple[str, ...]:
     """Solver names the model registers, if it exposes a registry (else any name is passed on)."""
     try:
-        from model import simulate as sim
+        from model import scenario
     except ImportError:
         return ()
-    registry = getattr(sim, "SOLVERS", None)
+    registry = getattr(scenario, "SOLVER_NAMES", None)
     return tuple(registry) if registry else ()

@@ -110,7 +110,7 @@ def test_override_validates(reference_pump):
 def test_a_polynomial_the_kernels_cannot_evaluate_is_refused_when_loaded(reference_pump, tmp_path, doe):
     """Five gallery coefficients passed validation and then failed in every worker ("kernels carry
     polynomials up to degree 3"); now the pump file is refused, naming the key, and validate exits 2."""
-    from model.kernels import constants
+    from model.constants import constants
 
     data = to_dict(reference_pump)
     data["circuit"]["gallery_coefficients"] = [-3.04e4, 4.566e8, 0.0, 0.0, 1.0]

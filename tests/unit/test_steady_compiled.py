@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 from model import fast, kernels, steady
+from model.compiled import equilibria as compiled_equilibria
 from model.params import load_pump, with_overrides
 from model.system import PumpSystem
 
@@ -99,7 +100,7 @@ def test_unfound_speeds_take_the_python_path(reference_system, monkeypatch):
         speeds = np.atleast_1d(speeds)
         return np.full(len(speeds), -1.0), np.full(len(speeds), -1.0), np.zeros(len(speeds), dtype=bool)
 
-    monkeypatch.setattr(fast, "equilibria", none_found)
+    monkeypatch.setattr(compiled_equilibria, "equilibria", none_found)
     x_s, x_r = steady.equilibria(reference_system, SPEEDS[:6])
     ref = _python(reference_system, SPEEDS[:6])
     np.testing.assert_array_equal(np.column_stack([x_s, x_r]), ref)

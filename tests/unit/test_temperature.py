@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from model import kernels
+from model.constants import constants
 from model.params import ParameterError, load_pump, with_overrides
 from model.profiles import ProfileError, ramp, table
 from model.simulate import Scenario, simulate
@@ -36,11 +37,11 @@ def test_walther_matches_the_grade_data_within_2_percent(warm_pump, temp_c, spec
 def test_the_circuit_laws_follow_the_oil_and_equal_the_given_ones_at_the_reference(warm_pump):
     walther = dataclasses.replace(warm_pump, circuit=dataclasses.replace(warm_pump.circuit,
                                                                          reference_temperature_c=None))
-    hot, plain = kernels.constants(warm_pump, 65), kernels.constants(walther, 65)
+    hot, plain = constants(warm_pump, 65), constants(walther, 65)
     for name in ("g0", "g1", "g2", "g3", "o0", "o1", "o2", "o3"):     # at 110 C: the laws as given, bit for bit
         assert getattr(hot, name) == getattr(plain, name), name
     cold_pump = with_overrides(warm_pump, {"oil.temperature_c": 20.0})
-    cold = kernels.constants(cold_pump, 65)
+    cold = constants(cold_pump, 65)
     f_mu = cold_pump.oil.dynamic_viscosity / hot.mu
     f_rho = cold_pump.oil.density_kgm3 / hot.rho
     assert f_mu > 10.0                                                 # 5W-30: ~17x at 20 C
@@ -53,9 +54,9 @@ def test_at_temperature_gives_the_constants_of_that_temperature(warm_pump):
     """kernels.at_temperature (what the solvers apply at each instant of a varying temperature)
     against the constants built from the pump at that temperature; eq 2.14 dampings follow mu."""
     pump = with_overrides(warm_pump, {"spool.damping": None, "ring.damping": None})
-    k = kernels.constants(pump, 65, temperature_varies=True)
+    k = constants(pump, 65, temperature_varies=True)
     for temp in (-10.0, 20.0, 110.0):
-        want = kernels.constants(with_overrides(pump, {"oil.temperature_c": temp}), 65)
+        want = constants(with_overrides(pump, {"oil.temperature_c": temp}), 65)
         got = kernels.at_temperature(temp, k)
         for name in kernels.Constants._fields:
             if name == "oil_varies":
