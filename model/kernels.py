@@ -157,6 +157,76 @@ def at_temperature(temp_c, k):
                      k.chamber, k.v0, k.beta, k.gallery, k.v_g, k.beta_g, k.floor_band)
 
 
+# -- the root finder of every balance -------------------------------------------------------------
+def safeguarded_newton(balance, p, k, x, lo, hi, max_iter, xtol, xtol_per_hi=0.0, root_stop=True, ftol=-1.0,
+                       guarded=True):
+    """The root of a rising F in the bracket [lo, hi] from the start x: Newton's method safeguarded by
+    bisection, the one scalar solver of every balance in this module.
+
+    F and F' are :func:`balance_residual` of the balance numbered ``balance``, with its parameters
+    ``p`` (six floats) and the constants k.  (A balance by number, not the residual function as an
+    argument: numba passes a function as the address of its dispatcher, which this process alone
+    knows, and the solver's compiled entry points could no longer be cached on disk.)
+    Each of at most ``max_iter`` iterations evaluates F at x and narrows the bracket (F < 0: lo = x,
+    F > 0: hi = x), then steps to x - F / F', or to the bracket's midpoint where that step leaves
+    the open bracket (and, ``guarded``, where F' is not finite and positive, a step that would leave
+    the bracket anyway: x is one of its ends; without it a NaN step is taken as it is, so that a NaN
+    residual shows in the result).  The stopping rules, in order:
+
+    * ``root_stop``: at x where F is 0 or has no sign (NaN), without a step;
+    * ``ftol`` >= 0: at x where |F| <= ftol, from the second evaluation on (the start is the
+      caller's, who knows its residual);
+    * after the step, at the new x when |step| <= tol, tol = ``xtol``, or ``xtol_per_hi`` x hi (a
+      tolerance that follows the bracket's upper end) where that is not 0.  The step never spans
+      more than the bracket, so a bracket narrower than tol stops here too.
+
+    Returns the last x: the last step's target after a tolerance stop or the cap (F not evaluated
+    there), the evaluated x after a residual stop.  Each balance passes the caps and rules it has
+    always had, so each keeps its arithmetic to the bit.  Tests: ``tests/unit/test_newton_helper.py``.
+    """
+    for i in range(max_iter):
+        f, d = balance_residual(balance, x, p, k)
+        if f < 0.0:
+            lo = x
+        elif f > 0.0:
+            hi = x
+        elif root_stop:
+            break
+        if i > 0 and abs(f) <= ftol:
+            break
+        if guarded:
+            new = x - f / d if (math.isfinite(d) and d > 0.0) else 0.5 * (lo + hi)
+            if not (lo < new < hi):
+                new = 0.5 * (lo + hi)
+        else:
+            new = x - f / d
+            if new <= lo or new >= hi:
+                new = 0.5 * (lo + hi)
+        done = abs(new - x) <= (xtol if xtol_per_hi == 0.0 else xtol_per_hi * hi)
+        x = new
+        if done:
+            break
+    return x
+
+
+def balance_residual(balance, x, p, k):
+    """(F, dF/dx) at x of the balance that safeguarded_newton solves, by number: 0 _lossy_flow's,
+    1 control_flow's, 2 chamber_inflow's, 3 _chamber_lossy_inflow's, 4 the gallery law's
+    (_gallery_law_flow), 5 the gallery outlet's (gallery_inflow); p its parameters, six floats
+    (those it does not use 0.0), in the order of its residual function."""
+    if balance == 0:
+        return _lossy_residual(x, p, k)
+    if balance == 1:
+        return _control_residual(x, p, k)
+    if balance == 2:
+        return _chamber_residual(x, p, k)
+    if balance == 3:
+        return _chamber_lossy_residual(x, p, k)
+    if balance == 4:
+        return _gallery_law_residual(x, p, k)
+    return _gallery_residual(x, p, k)
+
+
 def displacement(e, table, k):
     """D(e) [m3/rev] by linear interpolation in the evenly spaced table (geometry.DisplacementTable)."""
     n = len(table)
@@ -371,6 +441,16 @@ def _outlet_losses(qe, k):
     return p1, dpg + ddo, ql, dql, qr, dqr
 
 
+def _lossy_residual(qe, p, k):
+    """(F, dF/dQ_e) of _lossy_flow's balance at engine flow Q_e; p = (Q_p, window area, K, with control 1.0/0.0, 0, 0)."""
+    qp, area_v, kv, with_control, _, _ = p
+    p1, dp1, ql, dql, qr, dqr = _outlet_losses(qe, k)
+    q, dq = 0.0, 0.0
+    if with_control != 0.0:
+        q, dq = _split_slope(p1, area_v, kv, k)
+    return qe + q + ql + qr - qp, 1.0 + (dq + dql + dqr) * dp1
+
+
 def _lossy_flow(qp, h, k):
     """control_flow() with leakage and/or a relief valve: Q_p = Q_e + Q_c + Q_leak + Q_relief.
 
@@ -381,33 +461,26 @@ def _lossy_flow(qp, h, k):
     losses.
     """
     area_v, kv = window(h, k) if h > 0.0 else (0.0, 0.0)
-    with_control = h > 0.0 and k.subtract_control != 0.0
-    qe, lo, hi = qp, 0.0, qp
-    for _ in range(60):
-        p1, dp1, ql, dql, qr, dqr = _outlet_losses(qe, k)
-        q, dq = 0.0, 0.0
-        if with_control:
-            q, dq = _split_slope(p1, area_v, kv, k)
-        f = qe + q + ql + qr - qp
-        if f < 0.0:
-            lo = qe
-        elif f > 0.0:
-            hi = qe
-        else:
-            break
-        new = qe - f / (1.0 + (dq + dql + dqr) * dp1)
-        if new <= lo or new >= hi:
-            new = 0.5 * (lo + hi)
-        done = abs(new - qe) <= 1e-15 * max(qp, 1e-12)
-        qe = new
-        if done:
-            break
+    with_control = 1.0 if (h > 0.0 and k.subtract_control != 0.0) else 0.0
+    qe = safeguarded_newton(0, (qp, area_v, kv, with_control, 0.0, 0.0), k, qp, 0.0, qp, 60, 1e-15 * max(qp, 1e-12),
+                            guarded=False)
     pg, _ = gallery_pressure(qe, k)
     do, _ = ofca_pressure_drop(qe, k)
     if h <= 0.0:
         return 0.0, 0.0, qe, pg, pg + do
     q, dp = _split_window(pg + do, area_v, kv, k)
     return q, dp, qe, pg, pg + do
+
+
+def _control_residual(qc, p, k):
+    """(F, dF/dQ_c) of control_flow's balance F = Q_c - split(P1(Q_p - Q_c)); p = (Q_p, window area, K, 0, 0, 0)."""
+    qp, area_v, kv, _, _, _ = p
+    qe = qp - qc
+    pg, dpg = gallery_pressure(qe, k)
+    do, ddo = ofca_pressure_drop(qe, k)
+    p1 = pg + do
+    q, dq = _split_slope(p1, area_v, kv, k)
+    return qc - q, 1.0 + dq * (dpg + ddo)
 
 
 def control_flow(qp, h, k):
@@ -424,26 +497,10 @@ def control_flow(qp, h, k):
         q, dp = split(pg + do, h, k)
         return q, dp, qp, pg, pg + do
     area_v, kv = window(h, k)  # the opening is fixed during the iteration
-    qc, lo, hi = _control_flow_guess(qp, area_v, kv, k), 0.0, qp
-    for _ in range(50):
-        qe = qp - qc
-        pg, dpg = gallery_pressure(qe, k)
-        do, ddo = ofca_pressure_drop(qe, k)
-        p1 = pg + do
-        q, dq = _split_slope(p1, area_v, kv, k)
-        f = qc - q
-        if f < 0.0:
-            lo = qc
-        elif f > 0.0:
-            hi = qc
-        slope = 1.0 + dq * (dpg + ddo)
-        new = qc - f / slope
-        if new <= lo or new >= hi:
-            new = 0.5 * (lo + hi)
-        done = abs(new - qc) <= 1e-15 * max(qp, 1e-12)
-        qc = new
-        if done:
-            break
+    # a zero residual does not stop this one (as it never has): the step is then 0, or a bisection
+    # from a start on the bracket's end
+    qc = safeguarded_newton(1, (qp, area_v, kv, 0.0, 0.0, 0.0), k, _control_flow_guess(qp, area_v, kv, k), 0.0, qp,
+                            50, 1e-15 * max(qp, 1e-12), root_stop=False, guarded=False)
     qe = qp - qc
     pg, _ = gallery_pressure(qe, k)
     do, _ = ofca_pressure_drop(qe, k)
@@ -586,6 +643,16 @@ def window_flow(p2, h, k):
     return sign * 2.0 * kv * a / (1.0 + math.sqrt(1.0 + 4.0 * a_v * kv * kv * a))
 
 
+def _chamber_residual(qc, p, k):
+    """(F, dF/dQ_o) of chamber_inflow's balance F = Q_o - Q_o(P1(Q_p - Q_o) - P2); p = (Q_p, P2, 0, 0, 0, 0)."""
+    qp, p2, _, _, _, _ = p
+    qe = qp - qc
+    pg, dpg = gallery_pressure(qe, k)
+    do, ddo = ofca_pressure_drop(qe, k)
+    q, dq = restrictor_flow_signed(pg + do - p2, k)
+    return qc - q, 1.0 + dq * (dpg + ddo)
+
+
 def chamber_inflow(qp, p2, k):
     """(Q_o, Q_engine, P_g, P1): the restrictor flow into the chamber at pressure P2, with
     Q_o = Q_o(P1(Q_p - Q_o) - P2) (eqs 2.11, Fig 2.5, Fig 2.7) by a bracketed Newton iteration.
@@ -601,33 +668,23 @@ def chamber_inflow(qp, p2, k):
     if k.subtract_control == 0.0 or g0 == 0.0:
         return g0, qp, pg, pg + do
     lo, hi = min(0.0, g0), max(0.0, g0)
-    qc = 0.5 * (lo + hi)
-    scale = max(abs(g0), 1e-300)
-    for _ in range(100):
-        qe = qp - qc
-        pg, dpg = gallery_pressure(qe, k)
-        do, ddo = ofca_pressure_drop(qe, k)
-        q, dq = restrictor_flow_signed(pg + do - p2, k)
-        f = qc - q
-        if f < 0.0:
-            lo = qc
-        elif f > 0.0:
-            hi = qc
-        else:
-            break
-        slope = 1.0 + dq * (dpg + ddo)
-        new = qc - f / slope if math.isfinite(slope) else 0.5 * (lo + hi)
-        if not (lo < new < hi):
-            new = 0.5 * (lo + hi)
-        done = abs(new - qc) <= 1e-15 * scale or hi - lo <= 1e-15 * scale
-        qc = new
-        if done:
-            break
+    qc = safeguarded_newton(2, (qp, p2, 0.0, 0.0, 0.0, 0.0), k, 0.5 * (lo + hi), lo, hi, 100,
+                            1e-15 * max(abs(g0), 1e-300))
     qe = qp - qc
     pg, _ = gallery_pressure(qe, k)
     do, _ = ofca_pressure_drop(qe, k)
     q, _ = restrictor_flow_signed(pg + do - p2, k)
     return q, qe, pg, pg + do
+
+
+def _chamber_lossy_residual(qe, p, k):
+    """(F, dF/dQ_e) of _chamber_lossy_inflow's balance at engine flow Q_e; p = (Q_p, P2, with control 1.0/0.0, 0, 0, 0)."""
+    qp, p2, with_control, _, _, _ = p
+    p1, dp1, ql, dql, qr, dqr = _outlet_losses(qe, k)
+    q, dq = 0.0, 0.0
+    if with_control != 0.0:
+        q, dq = restrictor_flow_signed(p1 - p2, k)
+    return qe + q + ql + qr - qp, 1.0 + (dq + dql + dqr) * dp1
 
 
 def _chamber_lossy_inflow(qp, p2, k):
@@ -651,26 +708,8 @@ def _chamber_lossy_inflow(qp, p2, k):
     qe = qp - g0
     if not (lo < qe < hi):
         qe = 0.5 * (lo + hi)
-    for _ in range(100):
-        p1, dp1, ql, dql, qr, dqr = _outlet_losses(qe, k)
-        q, dq = 0.0, 0.0
-        if with_control:
-            q, dq = restrictor_flow_signed(p1 - p2, k)
-        f = qe + q + ql + qr - qp
-        if f < 0.0:
-            lo = qe
-        elif f > 0.0:
-            hi = qe
-        else:
-            break
-        slope = 1.0 + (dq + dql + dqr) * dp1
-        new = qe - f / slope if math.isfinite(slope) else 0.5 * (lo + hi)
-        if not (lo < new < hi):
-            new = 0.5 * (lo + hi)
-        done = abs(new - qe) <= 1e-15 * scale or hi - lo <= 1e-15 * scale
-        qe = new
-        if done:
-            break
+    qe = safeguarded_newton(3, (qp, p2, 1.0 if with_control else 0.0, 0.0, 0.0, 0.0), k, qe, lo, hi, 100,
+                            1e-15 * scale)
     pg, _ = gallery_pressure(qe, k)
     do, _ = ofca_pressure_drop(qe, k)
     q, _ = restrictor_flow_signed(pg + do - p2, k)
@@ -730,6 +769,12 @@ def frame_point_chamber(n_rpm, x_s, x_r, p2, table, k):
 # flow its gallery law (Fig 2.5) gives at P_g; the difference compresses the volume's oil.
 
 
+def _gallery_law_residual(q, p, k):
+    """(F, dF/dQ) of the gallery law's F = g0 + g1 Q + g2 Q^2 + g3 Q^3 - P; p = (P, 0, 0, 0, 0, 0)."""
+    pressure = p[0]
+    return ((k.g3 * q + k.g2) * q + k.g1) * q + k.g0 - pressure, (3.0 * k.g3 * q + 2.0 * k.g2) * q + k.g1
+
+
 def _gallery_law_flow(p, k):
     """Q >= 0 [m3/s] with g0 + g1 Q + g2 Q^2 + g3 Q^3 = p: the gallery law of row 6, unclamped, solved for
     the flow; 0 where p <= g0 (the engine passes no oil back into the gallery).
@@ -747,24 +792,8 @@ def _gallery_law_flow(p, k):
         if ((k.g3 * hi + k.g2) * hi + k.g1) * hi + k.g0 >= p:
             break
         lo, hi = hi, 2.0 * hi
-    q = 0.5 * (lo + hi)
-    for _ in range(100):
-        f = ((k.g3 * q + k.g2) * q + k.g1) * q + k.g0 - p
-        if f < 0.0:
-            lo = q
-        elif f > 0.0:
-            hi = q
-        else:
-            break
-        d = (3.0 * k.g3 * q + 2.0 * k.g2) * q + k.g1
-        new = q - f / d if d > 0.0 else 0.5 * (lo + hi)
-        if not (lo < new < hi):
-            new = 0.5 * (lo + hi)
-        done = abs(new - q) <= 1e-15 * hi or hi - lo <= 1e-15 * hi
-        q = new
-        if done:
-            break
-    return q
+    return safeguarded_newton(4, (p, 0.0, 0.0, 0.0, 0.0, 0.0), k, 0.5 * (lo + hi), lo, hi, 100, 0.0,
+                              xtol_per_hi=1e-15)
 
 
 def engine_flow(pg, k):
@@ -820,6 +849,13 @@ def _gallery_balance(qf, qp, pg, p2, h, area_v, kv, k):
     return qf + q + ql + qr - qp, 1.0 + (dq + dql + dqr) * ddo, p1
 
 
+def _gallery_residual(qf, p, k):
+    """(F, dF/dQ_in) of _gallery_balance; p = (Q_p, P_g, P2, h, window area, K)."""
+    qp, pg, p2, h, area_v, kv = p
+    f, d, _ = _gallery_balance(qf, qp, pg, p2, h, area_v, kv, k)
+    return f, d
+
+
 def gallery_inflow(qp, pg, p2, h, k):
     """(Q_in, Q_c, dP_orifice, P1): the pump outlet at a given gallery pressure P_g (row 8c).
 
@@ -835,22 +871,11 @@ def gallery_inflow(qp, pg, p2, h, k):
     qf = qp
     f, d, p1 = _gallery_balance(qf, qp, pg, p2, h, area_v, kv, k)
     if f != 0.0:
-        lo, hi = min(qf, qf - f), max(qf, qf - f)
-        scale = max(abs(qp), abs(f), 1e-300)
-        for _ in range(100):
-            new = qf - f / d if math.isfinite(d) and d > 0.0 else 0.5 * (lo + hi)
-            if not (lo < new < hi):
-                new = 0.5 * (lo + hi)
-            done = abs(new - qf) <= 1e-15 * scale or hi - lo <= 1e-15 * scale
-            qf = new
-            f, d, p1 = _gallery_balance(qf, qp, pg, p2, h, area_v, kv, k)
-            if f < 0.0:
-                lo = qf
-            elif f > 0.0:
-                hi = qf
-            # slope >= 1: |Q_in - root| <= |F|, so a residual at round-off is the root
-            if done or abs(f) <= 1e-15 * scale:
-                break
+        tol = 1e-15 * max(abs(qp), abs(f), 1e-300)
+        # slope >= 1: |Q_in - root| <= |F|, so a residual at round-off is the root (ftol)
+        qf = safeguarded_newton(5, (qp, pg, p2, h, area_v, kv), k, qf, min(qf, qf - f), max(qf, qf - f), 100, tol,
+                                root_stop=False, ftol=tol)
+        f, d, p1 = _gallery_balance(qf, qp, pg, p2, h, area_v, kv, k)
     if k.chamber != 0.0:
         qc, _ = restrictor_flow_signed(p1 - p2, k)
         return qf, qc, p1 - p2, p1
