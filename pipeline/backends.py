@@ -1,6 +1,7 @@
-"""Where the runs execute: a loky process pool of the study's own (:class:`Prestart`, started
-before the study is expanded; its workers warm up the solver in their initializer), a local Dask
-cluster or this process (:data:`BACKENDS`, chosen by :func:`outcomes`).
+"""Where the runs execute on this machine: a loky process pool of the study's own (:class:`Prestart`,
+started before the study is expanded; its workers warm up the solver in their initializer), or
+this process (:data:`BACKENDS`, chosen by :func:`outcomes`); a Dask cluster is
+:mod:`pipeline.cluster`, chosen by :func:`pipeline.execution.outcomes`.
 
 Only public APIs: loky's ``ProcessPoolExecutor(initializer=..., env=...)``, its ``submit`` and
 ``shutdown(kill_workers=True)``, and the futures' states.  A worker that dies (killed from outside)
@@ -16,37 +17,13 @@ from concurrent.futures import FIRST_COMPLETED, Future, wait
 from typing import Any, Iterator
 
 from model.precompile import warm_run
-from model.profiles import SteadySpeeds
 
-from .store import StudyLayout
+from .planning import MAX_BATCH, batched
 from .study import Study
 from .threads import ONE_THREAD_ENV
 from .worker import RunOutcome, RunTask, execute_batch, watch_owner
 
 __all__ = ["BACKENDS", "Prestart", "outcomes", "batched", "workers_start", "MAX_BATCH"]
-
-MAX_BATCH = 64          # runs of the fast solver a worker takes at a time (and stores in one file)
-
-
-def batched(tasks: list[RunTask], jobs: int) -> list[tuple[RunTask, ...]]:
-    """Consecutive runs in batches a worker takes at a time: the fast solver's up to
-    :data:`MAX_BATCH`, but at least ~4 batches per worker so that they share the work evenly to
-    the end; the reference solver's (seconds a run) one at a time, as before."""
-    if not tasks:
-        return []
-    workers = max(1, jobs if jobs > 0 else (os.cpu_count() or 1))
-    size = 1
-    if tasks[0].solver == "fast" or isinstance(tasks[0].scenario.profile, SteadySpeeds):
-        size = max(1, min(MAX_BATCH, -(-len(tasks) // (4 * workers))))
-    # each worker's first batch is one run, so that the first result is stored the moment a
-    # worker is warm (one run's work, not a whole batch's)
-    sizes = [1] * workers
-    out, i = [], 0
-    while i < len(tasks):
-        n = sizes.pop(0) if sizes else size
-        out.append(tuple(tasks[i:i + n]))
-        i += n
-    return out
 
 
 def _loky(tasks: list[RunTask], jobs: int) -> Iterator[RunOutcome]:
@@ -82,21 +59,13 @@ def _on_pool(pool: "_Pool", tasks: list[RunTask], jobs: int) -> Iterator[RunOutc
         pool.close()
 
 
-def _dask(tasks: list[RunTask], jobs: int) -> Iterator[RunOutcome]:
-    """A local Dask cluster bound to 127.0.0.1 whose workers write into the results folder
-    (:mod:`pipeline.cluster` has the cluster modes of ``run_study``)."""
-    from . import cluster
-
-    return cluster.outcomes(tasks, jobs, None, workers_write=True)
-
-
 def _inline(tasks: list[RunTask], jobs: int) -> Iterator[RunOutcome]:
     """In this process, one batch after another (debugging; BLAS threads as this process has them)."""
     for b in batched(tasks, 1):
         yield from execute_batch(b)
 
 
-BACKENDS = {"loky": _loky, "dask": _dask, "inline": _inline}
+BACKENDS = {"loky": _loky, "inline": _inline}
 
 
 def _init_worker(pump: Any, solver: str, owner_pid: int | None) -> None:
@@ -221,21 +190,13 @@ def workers_start(backend: str, prestart: Prestart | None) -> str | None:
     return "fresh" if backend == "loky" else None
 
 
-def outcomes(tasks: list[RunTask], jobs: int, backend: str, layout: StudyLayout | None = None,
-             scheduler: str | None = None, workers_write: bool = False,
-             prestart: Prestart | None = None) -> Iterator[RunOutcome]:
+def outcomes(tasks: list[RunTask], jobs: int, backend: str, prestart: Prestart | None = None) -> Iterator[RunOutcome]:
     """The outcomes of ``tasks`` on ``backend`` (a key of :data:`BACKENDS`), in completion order;
-    "dask" on the cluster of ``scheduler`` (:func:`pipeline.cluster.outcomes`); "loky" on the
-    workers of ``prestart`` while its pool is usable (it is closed at the end)."""
+    "loky" on the workers of ``prestart`` while its pool is usable (it is closed at the end)."""
     if backend not in BACKENDS:
         raise ValueError(f"backend: got {backend!r}; allowed: {', '.join(BACKENDS)}")
     if not tasks:
         return iter(())
     if _prestarted(backend, prestart):
         return _on_pool(prestart.pool, tasks, jobs)
-    if backend == "dask":
-        from . import cluster
-
-        return cluster.outcomes(tasks, jobs, scheduler, layout=None if workers_write else layout,
-                                workers_write=workers_write)
     return BACKENDS[backend](tasks, jobs)

@@ -29,9 +29,11 @@ from .store import StudyLayout
 from .study import Study
 from .worker import RunOutcome, RunTask
 
-__all__ = ["Ran", "tasks_for", "plan_tasks", "outcomes", "run_tasks", "runs_table", "workers_start", "Prestart"]
+__all__ = ["Ran", "tasks_for", "plan_tasks", "outcomes", "run_tasks", "runs_table", "workers_start", "Prestart",
+           "BACKENDS"]
 
 Prestart = backends.Prestart        # the study's worker pool started early (pipeline.backends)
+BACKENDS = ("loky", "dask", "inline")   # --backend: loky and inline in pipeline.backends, dask in pipeline.cluster
 
 
 def tasks_for(study: Study, cases: list[RunCase], layout: StudyLayout, *, write_rrd: bool = False,
@@ -73,6 +75,8 @@ def outcomes(tasks: list[RunTask], jobs: int, backend: str, *, layout: StudyLayo
     workers store the runs themselves with ``workers_write`` -- into the object store of the
     tasks' ``store_url`` when they have one, each record then also put into ``records`` -- or
     send them back for this process to store in ``layout`` (:func:`pipeline.cluster.outcomes`)."""
+    if backend not in BACKENDS:
+        raise ValueError(f"backend: got {backend!r}; allowed: {', '.join(BACKENDS)}")
     if backend == "dask":
         if not tasks:       # no cluster started for nothing
             return iter(())

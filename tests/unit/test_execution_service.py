@@ -62,6 +62,9 @@ def test_no_import_circle_among_backends_cluster_runner_and_execution():
         assert module not in reach(module), f"pipeline/{module}.py imports itself through {sorted(reach(module))}"
     assert "execution" in graph["runner"] and "execution" in graph["calibrate"]     # both go through the service
     assert {"backends", "cluster"} <= graph["execution"]
+    # the backends are below the service: neither knows the other, nor the service, nor the runner
+    assert not {"cluster", "execution", "runner"} & graph["backends"]
+    assert not {"backends", "execution", "runner"} & graph["cluster"]
 
 
 def _run_task_calls(path: Path) -> int:
