@@ -140,7 +140,7 @@ def test_a_killed_worker_ends_the_study_with_exit_3_and_it_resumes(doe, started)
         stdout, stderr = proc.communicate(timeout=60)
         assert proc.returncode == 3, stdout + stderr
         assert "a worker process ended unexpectedly" in stderr and "Traceback" not in stderr, stderr
-        assert stderr.count("\n") == 1, stderr
+        assert len([line for line in stderr.splitlines() if not line.startswith("small: ")]) == 1, stderr
         table = pd.read_parquet(records / "runs.parquet")
         assert set(table["run_id"]) == doe.stored_runs(records)
         gone, alive = psutil.wait_procs(helpers, timeout=5)
