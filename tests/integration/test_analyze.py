@@ -204,6 +204,7 @@ def test_bad_options_and_metrics_exit_2(in_tmp):
     assert invoke("analyze", in_tmp.tmp_path / "results" / "nothing").exit_code == 2
 
 
+@pytest.mark.slow
 def test_the_shipped_morris_study_analyses_the_regulated_pressure(in_tmp):
     path = in_tmp.configs / "morris.yaml"
     done = invoke("run", path, "--no-rrd", "--jobs", "2")

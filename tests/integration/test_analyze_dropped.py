@@ -213,6 +213,7 @@ def _unshare_works(tmp: Path) -> bool:
     return done.returncode != 0 and "Read-only" in done.stderr and not (probe / "x").exists()
 
 
+@pytest.mark.slow
 def test_analyze_and_report_of_a_read_only_folder_write_into_out(lhs, tmp_path):
     if not _unshare_works(tmp_path):
         pytest.skip("needs a private read-only bind mount (unshare -m, mount: root in a mount namespace)")

@@ -23,6 +23,8 @@ from model.simulate import Scenario, simulate
 from model.system import PumpSystem
 from pipeline.calibrate import CalibrationError, calibrate, load_calibration, write_outputs
 
+pytestmark = pytest.mark.slow   # every test here is over ~20 s (a cluster, a calibration, the thesis study)
+
 # the "true" values: the pump file's times these factors; bounds x0.6 .. x1.6 of the file's values
 TRUTH_SCALE = {"spool.precompression": 1.07, "ring.spring_rate": 1.22, "orifice.diameter": 0.91}
 SCALES = {"spool.precompression": "linear", "ring.spring_rate": "log", "orifice.diameter": "log"}

@@ -147,6 +147,7 @@ def test_recordings_are_written_and_viewable(in_tmp):
     assert invoke("view", folder, "--run", "zzzz").exit_code == 2
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("solver", ["reference", "fast"])
 def test_jobs_1_equals_jobs_2(in_tmp, solver):
     path = in_tmp.write_study(factors={"spool.spring_rate": {"scale": [0.75, 1, 1.25]},
@@ -160,6 +161,7 @@ def test_jobs_1_equals_jobs_2(in_tmp, solver):
     pd.testing.assert_frame_equal(in_tmp.timeseries(a), in_tmp.timeseries(b), check_exact=True)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("solver", ["reference", "fast"])
 def test_dask_backend_equals_loky(in_tmp, solver):
     path = in_tmp.write_study(solver=solver)
@@ -185,6 +187,7 @@ def test_a_design_that_expands_to_nothing_exits_2_after_the_workers_started(in_t
     assert sorted(p.name for p in in_tmp.tmp_path.iterdir()) == ["study.yaml"]
 
 
+@pytest.mark.slow
 def test_fast_solver_resume_equals_an_uninterrupted_run(in_tmp):
     """A fast-solver study whose runs are too quick to interrupt mid-way: half of its runs are
     taken out of their batch files, as if it had been stopped; running it again, with another

@@ -23,6 +23,8 @@ import pytest
 from pipeline import store
 from pipeline.threads import ONE_THREAD_ENV
 
+pytestmark = pytest.mark.slow   # every test here is over ~20 s (a cluster, a calibration, the thesis study)
+
 distributed = pytest.importorskip("distributed")
 
 # 8 runs of a four-step speed profile (~0.3 s each): long enough to act on a study mid-way

@@ -422,6 +422,7 @@ def live_runs() -> list[tuple[str, int]]:
             for k in range(len(fixture(name)["live_index"]))]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name,k", live_runs(), ids=[f"{n}-{k}" for n, k in live_runs()])
 def test_live_reference_matches_fixture_and_fast(name, k):
     """Recompute with the reference now: series within 1e-5 pu of the stored run (two tight solutions),

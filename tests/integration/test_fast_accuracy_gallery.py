@@ -58,6 +58,7 @@ CASES = [("gallery", "ramp"), ("gallery", "jumps"), ("gallery", "dyno"), ("galle
          ("gallery-chamber", "jumps"), ("gallery-thesis-damping", "cycle")]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("design,profile", CASES, ids=[f"{d}-{p}" for d, p in CASES])
 def test_fast_matches_tight_reference_with_the_gallery(design, profile):
     pump = pump_of(design)

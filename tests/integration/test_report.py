@@ -121,6 +121,7 @@ def test_saltelli_report_has_bands_indices_convergence_and_time_resolved_indices
     assert all(np.array_equal(x[a], loaded.band_x[a]) for a in x)
 
 
+@pytest.mark.slow
 def test_latin_hypercube_report_and_figures_follow_the_stored_data(in_tmp, monkeypatch):
     factors = {"spool.precompression": _range("spool.precompression", 0.9, 1.1),
                "orifice.diameter": _range("orifice.diameter", 0.8, 1.2)}

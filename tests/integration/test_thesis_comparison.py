@@ -16,6 +16,8 @@ import pytest
 
 from pipeline.comparison import markdown, run_shipped, statements
 
+pytestmark = pytest.mark.slow   # every test here is over ~20 s (a cluster, a calibration, the thesis study)
+
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 
 # §3.4 (Figs 3.11-3.14) as the issue asks, and the base case of §§3.2-3.3

@@ -151,6 +151,7 @@ def test_readme_pandas_snippet_of_a_one_at_a_time_study(doe):
         assert len(one) == 101
 
 
+@pytest.mark.slow
 def test_readme_sensitivity_snippet(doe):
     factors = {"spool.spring_rate": {"scale_range": [0.9, 1.1]}, "ring.spring_rate": {"scale_range": [0.9, 1.1]}}
     folder = _tiny_study(doe, "sobol", factors=factors, design={"name": "saltelli", "samples": 16})

@@ -82,6 +82,7 @@ def test_lu_solves_like_numpy(dtype):
         np.testing.assert_allclose(a @ x, b, rtol=1e-9, atol=1e-9 * np.abs(a).max() * np.abs(x).max())
 
 
+@pytest.mark.slow
 def test_stability_cap_is_half_over_the_largest_unstable_eigenvalue():
     """Expected: 0.5 / |lambda| over eigenvalues with Re > 0 (numpy.linalg.eigvals); inf if none."""
     rng = np.random.default_rng(1)

@@ -410,6 +410,7 @@ def test_a_viewer_that_exits_at_once_is_not_reported_as_opened(tmp_path, monkeyp
 # --------------------------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_many_run_recordings_do_not_leak(tmp_path):
     frame = synthetic_timeseries("r", n_rows=100)
     process = psutil.Process()

@@ -232,6 +232,7 @@ def test_runs_on_another_grid_are_refused_or_leave_the_bands_out(tmp_path):
     assert not band_entities(auto.path)
 
 
+@pytest.mark.slow
 def test_a_2000_run_overview_is_as_small_as_its_overlay(tmp_path):
     """Size bound: per series entity (the max_runs x signals overlaid, plus 3 bands x signals) its
     samples at 24 bytes (float64 value, int64 sim_time, int64 engine-speed sequence: a ramp) and

@@ -180,6 +180,7 @@ def test_the_map_legend_covers_no_axes_data_area(n_factors, n_metrics):
 
 
 # ------------------------------------------------------------------------------ the page
+@pytest.mark.slow
 def test_the_report_shows_the_runs_warnings_and_the_runs_the_analysis_dropped(doe, monkeypatch):
     from typer.testing import CliRunner
 

@@ -65,6 +65,7 @@ def test_designs_bit_identical(reference_pump, design):
     np.testing.assert_array_equal(x_r, ref[:, 1])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("design", ["reference", "poiseuille", "orifice_law", "wuest", "leak_relief"])
 def test_compiled_kernels_return_the_python_floats(reference_pump, design):
     """The premise of the bit identity: static forces, compiled and plain, agree exactly everywhere."""

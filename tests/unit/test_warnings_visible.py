@@ -111,6 +111,7 @@ def test_summary_counts_runs_with_warnings_apart_from_ok_and_failed():
     assert len(outcome.failed) == 3
 
 
+@pytest.mark.slow
 def test_a_study_stored_before_the_columns_is_read_as_without_warnings(doe):
     """runs.parquet of before: no n_warnings / warnings; show, analyze and report treat them as
     0 / ""; the runs table rebuilt from old records derives the codes from their messages."""
@@ -138,6 +139,7 @@ def test_a_study_stored_before_the_columns_is_read_as_without_warnings(doe):
     assert store.record_warnings({**old, "warnings": []}) == []
 
 
+@pytest.mark.slow
 def test_report_runs_table_has_the_warnings(doe):
     from pipeline.report import build_report
 
