@@ -26,7 +26,6 @@ from typer.core import TyperGroup
 
 from . import store, texts, usage
 from .planning import run_matrix, unique_cases
-from .runner import OverviewOptions, run_checked, run_study_objectstore, summary_lines
 from .store import CorruptFileError, LockError, PathError
 from .study import MAX_RUNS, MAX_SAMPLES, Study, StudyError, load_study, parse_overrides
 
@@ -235,6 +234,8 @@ def run(
     if jobs is not None and not (jobs >= 1 or jobs == -1):
         raise _fail(f"--jobs: got {jobs}; allowed: an integer >= 1, or -1 for all cores")
     from .cluster import StoreURLError, split_out   # no dask imported until a cluster is used
+    # the run machinery (the model, numba, scipy: ~0.5-1 s) loads only for the command that runs
+    from .runner import OverviewOptions, run_checked, run_study_objectstore, summary_lines
 
     if scheduler is not None and backend is not Backend.dask:
         raise _fail(f"--scheduler {scheduler}: allowed only with --backend dask")

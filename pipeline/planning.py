@@ -5,6 +5,7 @@ invocation already finished this study.
 from __future__ import annotations
 
 import os
+from typing import TYPE_CHECKING
 
 import pandas as pd
 
@@ -16,7 +17,9 @@ from .designs import RunCase
 from .manifest import study_hashes
 from .store import StudyLayout
 from .study import Study
-from .worker import RunTask
+
+if TYPE_CHECKING:   # a name in annotations only: the worker module loads the model and numba
+    from .worker import RunTask
 
 __all__ = ["design_table", "plan", "probably_complete", "run_matrix", "unique_cases", "workers_for", "batched",
            "MAX_BATCH"]
