@@ -460,7 +460,7 @@ def analyze(
     drop_undefined: Annotated[bool, typer.Option("--drop-undefined", help="Given-sample designs: analyse a metric on the runs where it is defined.")] = False,
     no_timeseries: Annotated[bool, typer.Option("--no-timeseries", help="Skip the time-resolved indices (saltelli, morris).")] = False,
     drop_failed: Annotated[bool, typer.Option("--drop-failed", help="Analyse the design without its failed runs: given samples lose those runs, saltelli each base sample's block, morris each trajectory that holds one.")] = False,
-    max_drop: Annotated[float, typer.Option("--max-drop", help="With --drop-failed: refuse when more than this share of the runs would be dropped.")] = 0.1,
+    max_drop: Annotated[Optional[float], typer.Option("--max-drop", help="With --drop-failed: refuse when more than this share of the runs would be dropped (default 0.1).")] = None,
     out: Annotated[Optional[Path], typer.Option("--out", help="Write the sensitivity files into this folder instead of the study folder (which is then only read).")] = None,
 ) -> None:
     """Sensitivity indices of a finished study, the method chosen by its design; writes
@@ -468,10 +468,12 @@ def analyze(
     from .analysis import AnalysisError, AnalysisOptions, analyze_study
     from .analysis.summary import summary_text
 
+    if max_drop is not None and not drop_failed:    # a share of nothing: the user meant --drop-failed
+        raise _fail(f"--max-drop {max_drop:g}: allowed only with --drop-failed")
     options = AnalysisOptions(metrics=tuple(metric) if metric else None, resamples=resamples, conf_level=conf,
                               seed=seed, width=width, drop_undefined=drop_undefined,
-                              time_resolved=not no_timeseries, drop_failed=drop_failed, max_drop=max_drop,
-                              out=out)
+                              time_resolved=not no_timeseries, drop_failed=drop_failed, out=out,
+                              **({} if max_drop is None else {"max_drop": max_drop}))
     try:
         result = analyze_study(folder, options)
     except AnalysisError as err:

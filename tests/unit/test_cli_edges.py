@@ -103,3 +103,11 @@ def test_closed_stdout_pipe_ends_quietly(args):
     err = proc.stderr.read()
     assert proc.wait(timeout=60) == EXIT_BROKEN_PIPE, err
     assert err == b""
+
+
+def test_max_drop_without_drop_failed_is_refused(tmp_path):
+    """--max-drop is a share of the runs --drop-failed would drop: given alone it was silently
+    ignored (the analysis then refused the failed runs or used them all)."""
+    done = _invoke("analyze", str(tmp_path), "--max-drop", "0.2")
+    assert done.exit_code == 2, done.output
+    assert done.stderr.strip().splitlines() == ["error: --max-drop 0.2: allowed only with --drop-failed"]
