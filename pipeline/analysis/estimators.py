@@ -68,9 +68,14 @@ def _chunks(n_columns: int, floats_per_column: int):
 # ---------------------------------------------------------------------------------- Sobol
 
 
+def saltelli_block(n_factors: int, second_order: bool) -> int:
+    """Rows of one base sample of a Saltelli design: A, AB_i, (BA_i,) B -- 2k + 2 or k + 2."""
+    return 2 * n_factors + 2 if second_order else n_factors + 2
+
+
 def saltelli_base_count(n_runs: int, n_factors: int, second_order: bool) -> int:
     """Base sample size N of a Saltelli design of ``n_runs`` rows (N (2k + 2) or N (k + 2))."""
-    step = 2 * n_factors + 2 if second_order else n_factors + 2
+    step = saltelli_block(n_factors, second_order)
     if n_runs % step:
         raise ValueError(f"{n_runs} rows is not a Saltelli design of {n_factors} factors "
                          f"({'with' if second_order else 'without'} second order: a multiple of {step})")
@@ -108,7 +113,7 @@ def sobol(y, n_factors: int, *, second_order: bool, resamples: int = 100, conf_l
     y = _columns(y)
     k = n_factors
     n = saltelli_base_count(len(y), k, second_order)
-    step = 2 * k + 2 if second_order else k + 2
+    step = saltelli_block(k, second_order)
     with np.errstate(invalid="ignore", divide="ignore"):
         y = (y - y.mean(axis=0)) / y.std(axis=0)
     a, b = y[0::step], y[step - 1::step]

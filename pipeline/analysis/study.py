@@ -184,14 +184,15 @@ def _check_complete(inputs: _Inputs, folder: Path, opts: AnalysisOptions) -> _In
     return _drop_failed(inputs, folder, opts, set(failed.index), status)
 
 
-# how a design is cut into the parts --drop-failed drops whole: (unit name, rows per unit)
+# the parts --drop-failed drops whole, named; rows per part from the design's method (METHODS)
+_DROP_UNITS = {"saltelli": "base samples", "morris": "trajectories"}
+
+
 def _drop_unit(inputs: _Inputs) -> tuple[str, int]:
-    k = len(inputs.factors)
-    if inputs.design == "saltelli":
-        return "base samples", (2 * k + 2 if inputs.options.get("second_order", True) else k + 2)
-    if inputs.design == "morris":
-        return "trajectories", k + 1
-    return "runs", 1
+    """(unit name, rows per unit): a Saltelli base sample's block, a Morris trajectory, else a run."""
+    method = METHODS.get(inputs.design)
+    per = method.sizes(inputs)[1] if method is not None and method.sizes is not None else 1
+    return _DROP_UNITS.get(inputs.design, "runs"), per
 
 
 def _drop_failed(inputs: _Inputs, folder: Path, opts: AnalysisOptions, failed: set[str],
@@ -323,8 +324,7 @@ def _prcc(inputs, y, opts, seed, x=None, pairs=True):
 
 
 def _saltelli_sizes(inputs):
-    k = len(inputs.factors)
-    step = 2 * k + 2 if inputs.options.get("second_order", True) else k + 2
+    step = est.saltelli_block(len(inputs.factors), inputs.options.get("second_order", True))
     return len(inputs.run_ids) // step, step
 
 
