@@ -43,15 +43,10 @@ _DISK_HINTS = {errno.ENOSPC: "the disk is full; free space and run the same comm
 _UNWRITABLE = (errno.EROFS, errno.EACCES, errno.EPERM)   # a folder this process may read but not write
 
 
-def _usage_and_exits() -> tuple[type[BaseException], ...]:
-    """The exceptions typer turns into its own message and exit code (a bad option value: exit 2).
-
-    typer >= 0.29 parses with its own copy of click, whose exceptions all derive from the public
-    :class:`typer.TyperException`; click itself is not a dependency (nor imported)."""
-    return typer.Exit, typer.Abort, typer.TyperException
-
-
-_USAGE_AND_EXITS = _usage_and_exits()
+# the exceptions typer turns into its own message and exit code (a bad option value: exit 2);
+# typer >= 0.29 parses with its own copy of click, whose exceptions all derive from the public
+# typer.TyperException (click itself is not a dependency)
+_USAGE_AND_EXITS = (typer.Exit, typer.Abort, typer.TyperException)
 
 
 class _Commands(TyperGroup):
